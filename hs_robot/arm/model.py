@@ -1,0 +1,242 @@
+"""Forward kinematics and Jacobians of an arm description.
+
+The hot path (``chain``) is plain float arithmetic: on 3-vectors numpy's per-call overhead costs
+more than the arithmetic itself (see ../shared/reference/mujoco-and-controllers.md). The public
+methods wrap it in numpy arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from hs_robot.arm.description import ArmDescription, Vec3
+
+FloatArray = npt.NDArray[np.float64]
+Mat3 = tuple[float, float, float, float, float, float, float, float, float]  # row-major
+
+
+class Chain(NamedTuple):
+    """Float-only FK result used by the controllers' hot paths (world frame, m)."""
+
+    positions: list[Vec3]  # joint origins, one per chain joint
+    axes: list[Vec3]  # joint axes (unit)
+    rotation: Mat3  # rotation of the last chain joint's frame
+    hand: Vec3  # grip anchor
+
+
+class ArmPose(NamedTuple):
+    """World pose of an arm at one joint configuration.
+
+    Attributes:
+        joint_positions: (n, 3) joint frame origins [m].
+        joint_axes: (n, 3) unit joint axes.
+        joint_rotations: (n, 3, 3) joint frame orientations.
+        elbow: (3,) elbow point [m].
+        hand: (3,) grip anchor point [m].
+        palm_normal: (3,) unit vector leaving the palm.
+        finger: (3,) unit finger direction.
+        shoulder: (3,) shoulder point (origin of the second joint) [m].
+    """
+
+    joint_positions: FloatArray
+    joint_axes: FloatArray
+    joint_rotations: FloatArray
+    elbow: FloatArray
+    hand: FloatArray
+    palm_normal: FloatArray
+    finger: FloatArray
+    shoulder: FloatArray
+
+
+def _rot(axis: Vec3, angle: float) -> Mat3:
+    x, y, z = axis
+    c = math.cos(angle)
+    s = math.sin(angle)
+    t = 1.0 - c
+    return (
+        t * x * x + c, t * x * y - s * z, t * x * z + s * y,
+        t * x * y + s * z, t * y * y + c, t * y * z - s * x,
+        t * x * z - s * y, t * y * z + s * x, t * z * z + c,
+    )
+
+
+def _mul(a: Mat3, b: Mat3) -> Mat3:
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
+    return (
+        a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+        a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+        a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8,
+    )
+
+
+def _apply(r: Mat3, v: Vec3) -> Vec3:
+    return (
+        r[0] * v[0] + r[1] * v[1] + r[2] * v[2],
+        r[3] * v[0] + r[4] * v[1] + r[5] * v[2],
+        r[6] * v[0] + r[7] * v[1] + r[8] * v[2],
+    )
+
+
+class ArmModel:
+    """Kinematics of one mounted, scaled arm.
+
+    Joint angles ``q`` are for the n positioning joints (the gripper is separate), in [rad].
+    """
+
+    def __init__(self, description: ArmDescription) -> None:
+        self.description = description
+        s = description.scale
+        self._origins: list[Vec3] = [
+            (j.origin[0] * s, j.origin[1] * s, j.origin[2] * s) for j in description.joints
+        ]
+        self._axes: list[Vec3] = [j.axis for j in description.joints]
+        h = description.hand
+        self._anchor: Vec3 = (h.grip_anchor[0] * s, h.grip_anchor[1] * s, h.grip_anchor[2] * s)
+        yaw = description.mounting.yaw
+        self._base_rot: Mat3 = _rot((0.0, 0.0, 1.0), yaw)
+        self._base_pos: Vec3 = description.mounting.position
+        self._elbow_index = description.joint_names.index(description.elbow_joint)
+        self.joint_names: tuple[str, ...] = description.joint_names
+        self.n: int = len(description.joints)
+        lim = np.array([[j.lower, j.upper] for j in description.joints], dtype=np.float64)
+        lim.setflags(write=False)
+        self.limits: FloatArray = lim  # (n, 2) [rad]
+        spd = np.array([j.max_speed for j in description.joints], dtype=np.float64)
+        spd.setflags(write=False)
+        self.max_speed: FloatArray = spd  # (n,) [rad/s]
+        home = np.array(description.home, dtype=np.float64)
+        home.setflags(write=False)
+        self.home: FloatArray = home  # (n,) [rad]
+        # Reach: the longest distance from the shoulder to the hand, links stretched.
+        lengths = [math.dist((0, 0, 0), o) for o in self._origins[2:]]
+        lengths.append(math.dist((0, 0, 0), self._anchor))
+        self.reach: float = float(sum(lengths))  # [m]
+
+    @classmethod
+    def default(cls) -> ArmModel:
+        """The embedded Koch v1.1-class arm at the origin, facing +x."""
+        return cls(ArmDescription.default())
+
+    @property
+    def scale(self) -> float:
+        return self.description.scale
+
+    @property
+    def palm_thickness(self) -> float:
+        """Scaled palm thickness [m]."""
+        return self.description.hand.palm_thickness * self.description.scale
+
+    @property
+    def base_position(self) -> FloatArray:
+        return np.array(self._base_pos, dtype=np.float64)
+
+    @property
+    def yaw(self) -> float:
+        return self.description.mounting.yaw
+
+    @property
+    def shoulder(self) -> FloatArray:
+        """World position of the shoulder (second joint's origin) at zero pan [m]."""
+        return np.array(self.chain([0.0] * self.n).positions[1], dtype=np.float64)
+
+    def forward_dir(self) -> FloatArray:
+        """Unit vector the arm faces at zero pan (world, horizontal)."""
+        return np.array([math.cos(self.yaw), math.sin(self.yaw), 0.0])
+
+    # --- hot path -------------------------------------------------------------------------
+    def chain(self, q: Sequence[float] | FloatArray) -> Chain:
+        """Forward kinematics in plain floats (world frame)."""
+        r = self._base_rot
+        px, py, pz = self._base_pos
+        positions: list[Vec3] = []
+        axes: list[Vec3] = []
+        for origin, axis, angle in zip(self._origins, self._axes, q):
+            o = _apply(r, origin)
+            px += o[0]
+            py += o[1]
+            pz += o[2]
+            positions.append((px, py, pz))
+            axes.append(_apply(r, axis))
+            r = _mul(r, _rot(axis, float(angle)))
+        a = _apply(r, self._anchor)
+        return Chain(positions, axes, r, (px + a[0], py + a[1], pz + a[2]))
+
+    def hand_rotation_axes(self, rotation: Mat3) -> tuple[Vec3, Vec3]:
+        """World palm normal and finger direction for a last-frame rotation."""
+        h = self.description.hand
+        return _apply(rotation, h.palm_normal), _apply(rotation, h.finger_axis)
+
+    # --- public numpy API -------------------------------------------------------------------
+    def fk(self, q: npt.ArrayLike) -> ArmPose:
+        """World pose of every joint frame, the elbow, the hand and the palm directions."""
+        qa = np.asarray(q, dtype=np.float64).reshape(self.n)
+        r = self._base_rot
+        p: Vec3 = self._base_pos
+        pos = np.empty((self.n, 3))
+        ax = np.empty((self.n, 3))
+        rots = np.empty((self.n, 3, 3))
+        for i, (origin, axis, angle) in enumerate(zip(self._origins, self._axes, qa)):
+            o = _apply(r, origin)
+            p = (p[0] + o[0], p[1] + o[1], p[2] + o[2])
+            pos[i] = p
+            ax[i] = _apply(r, axis)
+            r = _mul(r, _rot(axis, float(angle)))
+            rots[i] = np.array(r).reshape(3, 3)
+        a = _apply(r, self._anchor)
+        hand = np.array([p[0] + a[0], p[1] + a[1], p[2] + a[2]])
+        normal, finger = self.hand_rotation_axes(r)
+        return ArmPose(
+            joint_positions=pos,
+            joint_axes=ax,
+            joint_rotations=rots,
+            elbow=pos[self._elbow_index].copy(),
+            hand=hand,
+            palm_normal=np.array(normal),
+            finger=np.array(finger),
+            shoulder=pos[1].copy(),
+        )
+
+    def jacobian(self, q: npt.ArrayLike) -> FloatArray:
+        """(3, n) geometric Jacobian of the hand point: d hand / d q [m/rad]."""
+        c = self.chain(np.asarray(q, dtype=np.float64).reshape(self.n))
+        hx, hy, hz = c.hand
+        jac = np.empty((3, self.n))
+        for i, ((px, py, pz), (wx, wy, wz)) in enumerate(zip(c.positions, c.axes)):
+            dx, dy, dz = hx - px, hy - py, hz - pz
+            jac[0, i] = wy * dz - wz * dy
+            jac[1, i] = wz * dx - wx * dz
+            jac[2, i] = wx * dy - wy * dx
+        return jac
+
+    def angular_jacobian(self, q: npt.ArrayLike) -> FloatArray:
+        """(3, n) angular-velocity Jacobian of the hand frame: columns are world joint axes."""
+        c = self.chain(np.asarray(q, dtype=np.float64).reshape(self.n))
+        out: FloatArray = np.array(c.axes, dtype=np.float64).T.copy()
+        return out
+
+    def palm_normal_jacobian(self, q: npt.ArrayLike) -> FloatArray:
+        """(3, n) Jacobian of the palm normal: d n / d q = axis_i x n."""
+        qa = np.asarray(q, dtype=np.float64).reshape(self.n)
+        c = self.chain(qa)
+        n, _ = self.hand_rotation_axes(c.rotation)
+        w = np.array(c.axes)  # (n, 3)
+        out: FloatArray = np.cross(w, np.array(n, dtype=np.float64)).T.copy()
+        return out
+
+    def clip(self, q: npt.ArrayLike) -> FloatArray:
+        """Joint angles clipped into the limits."""
+        return np.clip(np.asarray(q, dtype=np.float64), self.limits[:, 0], self.limits[:, 1])
+
+    def within_limits(self, q: npt.ArrayLike, tol: float = 1e-9) -> bool:
+        qa = np.asarray(q, dtype=np.float64)
+        return bool(np.all(qa >= self.limits[:, 0] - tol) and np.all(qa <= self.limits[:, 1] + tol))
+
+    def neutral_hand(self) -> FloatArray:
+        """Hand position at the home pose [m]."""
+        return np.array(self.chain(self.home).hand, dtype=np.float64)

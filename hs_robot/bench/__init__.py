@@ -1,0 +1,1 @@
+"""Benchmarks: figures printed and written as JSON, never asserted by the clock."""

@@ -1,0 +1,85 @@
+"""The mock backend: ideal servos that follow commands within their speed limit.
+
+It enforces the invariants a real servo bus has, so code that works here does not merely work
+because the fake accepts anything: it must be connected, torque must be on before motion, and a
+target outside the joint limits is an error (the HAL must have clamped it already).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from hs_robot.arm import ArmModel
+from hs_robot.errors import NotConnectedError, SafetyError, TorqueDisabledError
+from hs_robot.hal.base import Backend, FloatArray
+
+
+class MockBackend(Backend):
+    """Ideal position servos, simulated time.
+
+    Options:
+        initial: mapping arm name -> (n,) start angles [rad] (default: each arm's home pose).
+        torque_on_connect: enable torque in ``connect`` (default True), as the real backends do.
+    """
+
+    name = "mock"
+    realtime = False
+
+    def __init__(self, arms: Mapping[str, ArmModel], **options: Any) -> None:
+        super().__init__(arms, **options)
+        initial = options.get("initial") or {}
+        self._q = {k: np.array(initial.get(k, a.home), dtype=np.float64) for k, a in arms.items()}
+        self._goal = {k: v.copy() for k, v in self._q.items()}
+        self.connected = False
+        self.torque = False
+        self._torque_on_connect = bool(options.get("torque_on_connect", True))
+        self.safe_stops = 0
+
+    def connect(self) -> None:
+        self.connected = True
+        self._goal = {k: v.copy() for k, v in self._q.items()}  # bumpless: goal = present
+        if self._torque_on_connect:
+            self.torque = True
+
+    def enable_torque(self, on: bool = True) -> None:
+        self._require_connected()
+        self.torque = on
+
+    def read_positions(self) -> dict[str, FloatArray]:
+        self._require_connected()
+        return {k: v.copy() for k, v in self._q.items()}
+
+    def write_targets(self, targets: Mapping[str, FloatArray]) -> None:
+        self._require_connected()
+        if not self.torque:
+            raise TorqueDisabledError("mock: goal written while torque is off")
+        for name, t in targets.items():
+            arm = self.arms[name]
+            t = np.asarray(t, dtype=np.float64)
+            if not np.isfinite(t).all():
+                raise SafetyError(f"mock: non-finite goal for {name}")
+            if np.any(t < arm.limits[:, 0] - 1e-9) or np.any(t > arm.limits[:, 1] + 1e-9):
+                raise SafetyError(f"mock: goal for {name} outside joint limits: {t.tolist()}")
+            self._goal[name] = t.copy()
+
+    def advance(self, dt: float) -> None:
+        if not self.torque:
+            return
+        for name, arm in self.arms.items():
+            step = arm.max_speed * dt
+            self._q[name] = self._q[name] + np.clip(self._goal[name] - self._q[name], -step, step)
+
+    def safe_stop(self) -> None:
+        self.safe_stops += 1
+        self.torque = False
+
+    def disconnect(self) -> None:
+        self.torque = False
+        self.connected = False
+
+    def _require_connected(self) -> None:
+        if not self.connected:
+            raise NotConnectedError("mock: not connected")
