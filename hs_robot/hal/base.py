@@ -66,7 +66,16 @@ class Backend(abc.ABC):
         """Let one control period pass: simulated backends integrate, hardware does nothing."""
 
     def health(self) -> dict[str, Any]:
-        """Backend-specific status for reports (temperatures, contact forces ...)."""
+        """Backend-specific status polled at a low rate (temperatures, voltages ...)."""
+        return {}
+
+    def on_frame(self, t: float, tags: frozenset[str]) -> None:  # noqa: B027 - optional hook
+        """Called by the bridge once per frame after ``advance``, with the simulated or wall time
+        [s] and tags describing the interaction (e.g. ``{"shake"}`` while both arms shake), so a
+        backend can gather per-phase statistics without knowing the interaction."""
+
+    def report(self) -> dict[str, Any]:
+        """Backend-specific figures merged into the run report at the end (e.g. grip contact)."""
         return {}
 
     def __enter__(self) -> Backend:
