@@ -1,0 +1,151 @@
+"""``hs-robot handshake``: run one handshake and print a summary."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from hs_robot.cli.common import number, pair, sigterm_unwinds
+from hs_robot.errors import ConfigError
+
+EXIT_FAULT = 1
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "handshake",
+        help="run one handshake between two arms",
+        description="Run one dominance-weighted handshake. Pairs are LEFT,RIGHT; left invites.",
+    )
+    p.add_argument("--backend", default="mock", help="mock (default), mujoco or dynamixel")
+    p.add_argument("--controllers", default="jt,jt", help="e.g. jt,jt | ccd,fuzzy | dls,dls")
+    p.add_argument("--dominance", default="0.5,0.5", help="each in [0, 1]")
+    p.add_argument("--scale", default="1,1", help="each > 0")
+    p.add_argument("--separation", default="0.40", help="distance between the bases [m]")
+    p.add_argument("--refuse", action="store_true", help="the right arm refuses")
+    p.add_argument("--shakes", default="3", help="number of shakes, 1..50")
+    p.add_argument("--shake-hz", default="2.0", help="shake frequency [Hz]")
+    p.add_argument("--rate", default="60", help="control rate [Hz], 1..1000")
+    p.add_argument("--realtime", action="store_true", help="pace the loop on the wall clock")
+    p.add_argument("--seed", default="0", help="seed for anything random")
+    p.add_argument("--report", metavar="FILE.json", help="write the report")
+    p.add_argument("--record", metavar="FILE.npz", help="write the recording")
+    p.add_argument("--plot", metavar="FILE.png", help="write the error and phase plot")
+    g = p.add_argument_group("mujoco backend")
+    g.add_argument("--video", metavar="FILE.mp4", help="render a video (.mp4 or .gif)")
+    g.add_argument("--view", action="store_true", help="open the live viewer if a display exists")
+    g = p.add_argument_group("dynamixel backend")
+    g.add_argument("--config", metavar="FILE", help="firmware_config servo configuration")
+    g.add_argument("--ports-file", metavar="PATH", help="JSON {bus: port} (from hs-robot emulate)")
+    p.set_defaults(func=run)
+
+
+def _int(text: str, option: str, lo: int, hi: int) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise ConfigError(option, "value", f"must be an integer in [{lo}, {hi}], got {text!r}"
+                          ) from None
+    if not lo <= v <= hi:
+        raise ConfigError(option, "value", f"must be in [{lo}, {hi}], got {v}")
+    return v
+
+
+def _float(text: str, option: str) -> float:
+    try:
+        return number(text)
+    except ValueError:
+        raise ConfigError(option, "value", f"{text!r} is not a number") from None
+
+
+def settings_from_args(args: argparse.Namespace) -> Any:
+    from hs_robot.controllers import controller_names
+    from hs_robot.handshake.run import HandshakeSettings
+
+    ctl = pair(args.controllers, "--controllers", str, "controller names")
+    for name in ctl:
+        if name not in controller_names():
+            valid = ", ".join(controller_names())
+            raise ConfigError("--controllers", "value",
+                              f"unknown controller {name!r}; valid: {valid}")
+    options: dict[str, Any] = {}
+    for key in ("video", "config", "ports_file"):
+        if getattr(args, key, None):
+            options[key] = getattr(args, key)
+    if getattr(args, "view", False):
+        options["view"] = True
+    if options and args.backend == "mock":
+        raise ConfigError("--backend", "mock",
+                          f"does not take {', '.join('--' + k.replace('_', '-') for k in options)}")
+    return HandshakeSettings(
+        backend=args.backend,
+        controllers=ctl,
+        dominance=pair(args.dominance, "--dominance", number, "a number in [0, 1]"),
+        scale=pair(args.scale, "--scale", number, "a number > 0"),
+        separation=_float(args.separation, "--separation"),
+        refuse=args.refuse,
+        shakes=_int(args.shakes, "--shakes", 1, 50),
+        shake_hz=_float(args.shake_hz, "--shake-hz"),
+        rate_hz=_float(args.rate, "--rate"),
+        realtime=args.realtime,
+        seed=_int(args.seed, "--seed", 0, 2**31 - 1),
+        backend_options=options,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from hs_robot.hal import backend_names
+    from hs_robot.handshake.run import run_handshake
+
+    if args.backend not in backend_names():
+        raise ConfigError("--backend", "value",
+                          f"unknown backend {args.backend!r}; valid: {', '.join(backend_names())}")
+    settings = settings_from_args(args)
+    with sigterm_unwinds():
+        result = run_handshake(settings, report_path=args.report, record_path=args.record,
+                               plot_path=args.plot)
+    print(summary_table(result.report))
+    for what, path in (("report", args.report), ("recording", args.record), ("plot", args.plot)):
+        if path:
+            print(f"{what}: {path}")
+    if result.report["outcome"] == "aborted":
+        print(f"hs-robot: fault: {result.report['fault']} (arms brought to their safe state)",
+              file=sys.stderr)
+        return EXIT_FAULT
+    return 0
+
+
+def _fmt(v: Any, spec: str = ".2f") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def summary_table(r: dict[str, Any]) -> str:
+    """A short human summary: outcome, geometry, Table-3-style errors, phase timings."""
+    lines = [
+        f"handshake on {r['backend']}: {'/'.join(r['controllers'])}, outcome {r['outcome']}"
+        + (f" ({r['fault']})" if r.get("fault") else ""),
+        "  contact point [mm]: "
+        + ", ".join(f"{v * 1e3:.1f}" for v in r["contact_point_m"])
+        + f"   elbow distance {_fmt(r['elbow_distance_mm'], '.1f')} mm"
+        + f"   shake {_fmt(r['shake_distance_mm'], '.1f')} mm"
+        + f" (measured {_fmt(r['shake_distance_measured_mm'], '.1f')} mm)",
+        "  angles [deg]: " + "  ".join(f"{k} {_fmt(v, '.1f')}" for k, v in r["angles_deg"].items()),
+        "  shake error [mm]     mean    std    max",
+    ]
+    for key, label in (("complete", "complete"), ("hand1", "hand 1 (left)"),
+                       ("hand2", "hand 2 (right)")):
+        e = r["shake_errors_mm"][key]
+        row = " ".join(f"{_fmt(e[k]):>6}" for k in ("mean", "std", "max"))
+        lines.append(f"    {label:<16} {row}")
+    cs = r["controller_step_us"]
+    lines.append(
+        f"  cost [µs]: left step {_fmt(cs['left']['median'], '.0f')}, right step "
+        f"{_fmt(cs['right']['median'], '.0f')}, frame {_fmt(r['frame_us']['median'], '.0f')} "
+        f"(p99 {_fmt(r['frame_us']['p99'], '.0f')}); limit violations {r['limit_violations']}; "
+        f"{r['frames']} frames at {r['rate_hz']:g} Hz"
+    )
+    for name, phases in r["phases"].items():
+        lines.append(f"  {name:>5}: " + " → ".join(f"{p['state']}@{p['t_start_s']:.2f}s"
+                                                    for p in phases))
+    return "\n".join(lines)

@@ -1,0 +1,131 @@
+"""Partial animations: what one character's hand does during one phase.
+
+A partial animation is built right before its phase starts, from the character's current state,
+so changes between phases are picked up (section 6). It samples a hand target (position and palm
+orientation) by time since the phase began.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from hs_robot.controllers import HandTarget
+from hs_robot.paths import MotionPath, SplinePath, min_jerk
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def unit(v: FloatArray) -> FloatArray:
+    """``v`` normalised (unchanged if ~zero)."""
+    n = float(np.linalg.norm(v))
+    out: FloatArray = v / n if n > 1e-12 else v
+    return out
+
+
+class ShakePath(MotionPath):
+    """The shared shake path of the point of contact (section 6).
+
+    It holds the contact for ``hold_before`` seconds, travels ``shakes`` full up-down cycles of
+    the shake vector at ``frequency`` Hz centred on the contact (up first), returns to the contact
+    and holds it for ``hold_after`` seconds. Each half stroke is a minimum-jerk segment between the
+    two extremes, so the hands stop at the top and bottom as real shakes do and the travel between
+    lowest and highest point is exactly the shake vector's length.
+    """
+
+    def __init__(self, contact: npt.ArrayLike, shake: npt.ArrayLike, shakes: int,
+                 frequency: float, hold_before: float = 0.0, hold_after: float = 0.0) -> None:
+        if shakes < 1:
+            raise ValueError(f"shakes must be >= 1, got {shakes}")
+        if not (math.isfinite(frequency) and frequency > 0):
+            raise ValueError(f"shake frequency must be > 0 Hz, got {frequency}")
+        self.contact = np.array(contact, dtype=np.float64).reshape(3)
+        self.shake = np.array(shake, dtype=np.float64).reshape(3)
+        self.shakes = int(shakes)
+        self.frequency = float(frequency)
+        self.hold_before = float(hold_before)
+        self.hold_after = float(hold_after)
+        period = 1.0 / self.frequency
+        # Offsets along the shake vector (in units of its length) and segment durations.
+        levels = [0.0, 0.5] + [(-0.5 if i % 2 == 0 else 0.5) for i in range(2 * shakes - 1)]
+        levels.append(0.0)
+        durations = [period / 4] + [period / 2] * (2 * shakes - 1) + [period / 4]
+        self._levels = levels
+        self._starts = [self.hold_before + sum(durations[:i]) for i in range(len(durations))]
+        self._durations = durations
+        self.shake_time = self.shakes * period
+        self.duration = self.hold_before + self.shake_time + self.hold_after
+
+    def level(self, t: float) -> float:
+        """Offset along the shake vector at ``t``, as a fraction of its length (-0.5..0.5)."""
+        if t <= self.hold_before:
+            return 0.0
+        for i, (t0, d) in enumerate(zip(self._starts, self._durations)):
+            if t < t0 + d:
+                a, b = self._levels[i], self._levels[i + 1]
+                return a + (b - a) * min_jerk((t - t0) / d)
+        return 0.0
+
+    def sample(self, t: float) -> FloatArray:
+        out: FloatArray = self.contact + self.level(t) * self.shake
+        return out
+
+
+class PartialAnimation:
+    """A hand path plus an orientation blend for one phase.
+
+    Position follows ``path``; the palm normal and finger direction blend from ``start`` to
+    ``end`` orientation with the same minimum-jerk timing (or stay fixed when they are equal).
+    ``offset`` is added to every sampled position (the palm offset when following the shared
+    contact path).
+    """
+
+    def __init__(
+        self,
+        path: MotionPath,
+        start_orientation: tuple[FloatArray, FloatArray],
+        end_orientation: tuple[FloatArray, FloatArray] | None = None,
+        offset: npt.ArrayLike | None = None,
+        label: str = "",
+    ) -> None:
+        self.path = path
+        self.label = label
+        self._n0, self._f0 = (np.asarray(v, dtype=np.float64) for v in start_orientation)
+        if end_orientation is None:
+            self._n1, self._f1 = self._n0, self._f0
+        else:
+            self._n1, self._f1 = (np.asarray(v, dtype=np.float64) for v in end_orientation)
+        self._fixed = bool(np.allclose(self._n0, self._n1) and np.allclose(self._f0, self._f1))
+        self._offset = None if offset is None else np.asarray(offset, dtype=np.float64)
+        self._blend_time = path.duration if math.isfinite(path.duration) else 1.0
+
+    @property
+    def duration(self) -> float:
+        return self.path.duration
+
+    def finished(self, t: float) -> bool:
+        """True once ``t`` seconds into the phase reach the end of the path."""
+        return t >= self.path.duration
+
+    def orientation(self, t: float) -> tuple[FloatArray, FloatArray]:
+        if self._fixed:
+            return self._n1, self._f1
+        s = min_jerk(t / self._blend_time)
+        f = unit(self._f0 + s * (self._f1 - self._f0))
+        n = self._n0 + s * (self._n1 - self._n0)
+        n = unit(n - float(n @ f) * f)
+        return n, f
+
+    def target(self, t: float) -> HandTarget:
+        p = self.path.sample(t)
+        if self._offset is not None:
+            p = p + self._offset
+        n, f = self.orientation(t)
+        return HandTarget(position=p, normal=n, finger=f)
+
+
+def line(start: npt.ArrayLike, end: npt.ArrayLike, duration: float) -> SplinePath:
+    """The shortest path between two points, starting and ending at rest (section 6.1)."""
+    return SplinePath(start, end, duration)

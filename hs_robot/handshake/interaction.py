@@ -1,0 +1,312 @@
+"""The handshake interaction: two phase machines, their partial animations and the arbiter.
+
+Each frame runs in three passes so that synchronized transitions happen on one frame: every
+character first publishes its measured pose and marks arrivals with the arbiter, then every
+character decides its transition, then every character samples its target.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hs_robot.config import check_float
+from hs_robot.controllers import HandTarget
+from hs_robot.handshake.animation import PartialAnimation, ShakePath, line, unit
+from hs_robot.handshake.arbiter import Arbiter, InvitationState
+from hs_robot.handshake.character import Character
+from hs_robot.handshake.model import (
+    HandshakeParams,
+    HandshakePlan,
+    grip_target,
+    plan_handshake,
+    shake_vector,
+)
+from hs_robot.handshake.phases import Phase, PhaseMachine
+from hs_robot.interaction import FloatArray, Interaction, PoseView
+from hs_robot.paths import StaticTarget
+
+KIND = "handshake"
+GATE_GRIP = "grip"
+SHARED_PATH = "shake_path"
+SHARED_PLAN = "plan"
+
+
+@dataclass(frozen=True)
+class HandshakeTiming:
+    """Phase durations [s].
+
+    Defaults follow measured human handshakes (Frontiers in Robotics and AI 2022,
+    doi 10.3389/frobt.2022.758519): reach 0.92 s, contact 1.96 s of which the main shake is 1.31 s
+    (the remaining 0.65 s of contact is split into a grip before and after the shake), return
+    0.75 s. The shake itself lasts ``shakes / shake_hz`` (3 shakes at 2 Hz = 1.5 s).
+    """
+
+    start_delay: float = 0.2
+    dummy: float = 0.5
+    response_delay: float = 0.25
+    approach: float = 0.92
+    grip_before: float = 0.30
+    grip_after: float = 0.35
+    shakes: int = 3
+    shake_hz: float = 2.0
+    retreat: float = 0.75
+    arrive_tolerance: float = 0.01  # [m] hand to approach target, to count as arrived
+    arrive_timeout: float = 1.0  # [s] after the approach path ends, arrive anyway
+
+    def __post_init__(self) -> None:
+        for name in ("start_delay", "response_delay", "grip_before", "grip_after"):
+            check_float(getattr(self, name), "timing", name, lo=0.0, hi=60.0)
+        for name in ("dummy", "approach", "retreat"):
+            check_float(getattr(self, name), "timing", name, lo=0.0, hi=60.0, lo_open=True)
+        check_float(self.shake_hz, "timing", "shake_hz", lo=0.1, hi=10.0)
+        if isinstance(self.shakes, bool) or not isinstance(self.shakes, int) or not (
+            1 <= self.shakes <= 50
+        ):
+            raise ValueError(f"timing: shakes must be an integer in [1, 50], got {self.shakes}")
+        check_float(self.arrive_tolerance, "timing", "arrive_tolerance", lo=0.0, hi=1.0,
+                    lo_open=True)
+        check_float(self.arrive_timeout, "timing", "arrive_timeout", lo=0.0, hi=60.0)
+
+
+class _Participant:
+    """One character's side of the handshake."""
+
+    def __init__(self, character: Character, initiator: bool) -> None:
+        self.character = character
+        self.name = character.name
+        self.initiator = initiator
+        self.fsm = PhaseMachine(Phase.N1 if initiator else Phase.N2)
+        arm = character.arm
+        home = arm.chain(arm.home)
+        self.neutral = np.array(home.hand, dtype=np.float64)
+        n, f = arm.hand_rotation_axes(home.rotation)
+        self.neutral_orientation = (np.array(n), np.array(f))
+        self.anim = PartialAnimation(StaticTarget(self.neutral), self.neutral_orientation,
+                                     label="neutral")
+        self.t_phase = 0.0
+        self.finished = False
+        self.pose: PoseView | None = None
+
+    @property
+    def phase(self) -> Phase:
+        return self.fsm.state
+
+    def enter(self, phase: Phase, t: float, anim: PartialAnimation) -> None:
+        self.fsm.go(phase, t)
+        self.anim = anim
+        self.t_phase = t
+
+    def local(self, t: float) -> float:
+        return t - self.t_phase
+
+
+class HandshakeInteraction(Interaction):
+    """A dominance-weighted handshake between ``left`` (the initiator) and ``right``.
+
+    Args:
+        left, right: the characters; ``left`` invites, ``right`` accepts (or refuses).
+        timing: phase durations.
+        params: the handshake model's parameters.
+        refuse: the invitee refuses; the initiator returns to neutral and no contact happens.
+        arbiter: a shared arbiter (a new one by default).
+    """
+
+    def __init__(
+        self,
+        left: Character,
+        right: Character,
+        timing: HandshakeTiming | None = None,
+        params: HandshakeParams | None = None,
+        *,
+        refuse: bool = False,
+        arbiter: Arbiter | None = None,
+    ) -> None:
+        if left.name == right.name:
+            raise ValueError("the two characters need distinct names")
+        self.timing = timing or HandshakeTiming()
+        self.params = params or HandshakeParams()
+        self.refuse = refuse
+        self.arbiter = arbiter or Arbiter()
+        self.names = (left.name, right.name)
+        self.characters = {left.name: left, right.name: right}
+        self._p = {left.name: _Participant(left, True), right.name: _Participant(right, False)}
+        for name in self.names:
+            self.arbiter.join(name)
+        self.outcome = "pending"
+        self.plan: HandshakePlan | None = None
+        self.shake_path: ShakePath | None = None
+        self.elbow_distance: float | None = None
+        self.t_shake: tuple[float, float] | None = None
+        self._targets: dict[str, HandTarget] = {}
+
+    # --- the character data may change between phases (positions, dimensions, personality) ---
+    def replace_character(self, character: Character) -> None:
+        """Swap in changed character data; it is picked up when the next phase starts."""
+        if character.name not in self._p:
+            raise KeyError(character.name)
+        self.characters[character.name] = character
+        self._p[character.name].character = character
+
+    def feasibility(self) -> HandshakePlan:
+        """Plan the handshake from the current characters; raises InteractionError if none."""
+        left, right = (self.characters[n] for n in self.names)
+        return plan_handshake(left, right, self.params)
+
+    # --- Interaction ----------------------------------------------------------------------------
+    def update(self, t: float, q: Mapping[str, FloatArray]) -> dict[str, HandTarget]:
+        ps = self._p
+        for name, p in ps.items():  # pass 1: sense and publish
+            p.pose = PoseView(p.character.arm, q[name])
+            self.arbiter.publish(name, {"pose": p.pose, "character": p.character})
+            if p.phase in (Phase.A1, Phase.A2) and p.anim.finished(p.local(t)):
+                err = float(np.linalg.norm(p.pose.hand - p.anim.target(p.anim.duration).position))
+                late = p.local(t) >= p.anim.duration + self.timing.arrive_timeout
+                if err <= self.timing.arrive_tolerance * p.character.scale or late:
+                    self.arbiter.arrive(name, GATE_GRIP)
+        for p in ps.values():  # pass 2: transitions
+            self._decide(p, t)
+        targets = {name: p.anim.target(p.local(t)) for name, p in ps.items()}  # pass 3
+        self._targets = targets
+        return targets
+
+    @property
+    def done(self) -> bool:
+        return all(p.finished for p in self._p.values())
+
+    @property
+    def tags(self) -> frozenset[str]:
+        if all(p.phase.kind == "shake" for p in self._p.values()):
+            return frozenset({"shake"})
+        return frozenset()
+
+    def phase_labels(self) -> dict[str, str]:
+        return {name: p.phase.value for name, p in self._p.items()}
+
+    def phase_history(self) -> dict[str, list[tuple[str, float]]]:
+        return {name: [(ph.value, t) for ph, t in p.fsm.history] for name, p in self._p.items()}
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "outcome": self.outcome,
+            "contact_point_m": None if self.plan is None else self.plan.contact.tolist(),
+            "elbow_distance_m": self.elbow_distance,
+            "shake_distance_m": None if self.shake_path is None
+            else float(np.linalg.norm(self.shake_path.shake)),
+            "t_shake_s": self.t_shake,
+        }
+
+    # --- the phase machine ----------------------------------------------------------------------
+    def _decide(self, p: _Participant, t: float) -> None:
+        tm = self.timing
+        local = p.local(t)
+        ph = p.phase
+        arb = self.arbiter
+        partner = self.names[1] if p.name == self.names[0] else self.names[0]
+        if ph is Phase.N1:
+            if p.anim.label == "return":  # refused: back to neutral, then done
+                if p.anim.finished(local):
+                    p.anim = self._hold_neutral(p)
+                    p.finished = True
+            elif not p.finished and t >= tm.start_delay:
+                p.enter(Phase.D, t, self._dummy(p))
+                arb.invite(p.name, partner, KIND, t)
+        elif ph is Phase.N2 and not p.finished:
+            inv = arb.pending_for(p.name)
+            if inv is not None and t >= inv.t_sent + tm.response_delay:
+                arb.answer(p.name, not self.refuse, t)
+                if self.refuse:
+                    p.finished = True
+                    self.outcome = "refused"
+                else:
+                    p.enter(Phase.A2, t, self._approach(p))
+        elif ph is Phase.D:
+            inv = arb.invitation_of(p.name)
+            if inv is None or inv.state is InvitationState.REFUSED:
+                p.enter(Phase.N1, t, self._to_neutral(p, tm.retreat, "return"))
+            elif inv.state is InvitationState.ACCEPTED and p.anim.finished(local):
+                p.enter(Phase.A1, t, self._approach(p))
+        elif ph in (Phase.A1, Phase.A2):
+            if arb.gate_open(p.name, GATE_GRIP):
+                p.enter(Phase.S1 if p.initiator else Phase.S2, t, self._shake(p, t))
+        elif ph in (Phase.S1, Phase.S2):
+            if p.anim.finished(local):
+                p.enter(Phase.R1 if p.initiator else Phase.R2, t,
+                        self._to_neutral(p, tm.retreat, "retreat"))
+                if self.outcome == "pending":
+                    self.outcome = "shook"
+        elif ph in (Phase.R1, Phase.R2) and p.anim.finished(local):
+            p.enter(Phase.N1 if p.initiator else Phase.N2, t, self._hold_neutral(p))
+            p.finished = True
+            arb.end(p.name, t)
+
+    # --- partial animations, each built from the current state ----------------------------------
+    def _current(self, p: _Participant) -> tuple[FloatArray, tuple[FloatArray, FloatArray]]:
+        assert p.pose is not None
+        return p.pose.hand, p.pose.orientation
+
+    def _dummy(self, p: _Participant) -> PartialAnimation:
+        """The initiator's hand moves a short way in front of it, turning toward a grip."""
+        arm = p.character.arm
+        start, orient = self._current(p)
+        fwd = arm.forward_dir()
+        s = arm.scale
+        end = start + fwd * 0.04 * s + np.array([0.0, 0.0, 0.02 * s])
+        grip = grip_target(arm, end + 0.5 * arm.palm_thickness * np.cross([0, 0, 1.0], fwd))
+        assert grip.normal is not None and grip.finger is not None
+        half = (unit(orient[0] + grip.normal), unit(orient[1] + grip.finger))
+        return PartialAnimation(line(start, end, self.timing.dummy), orient, half, label="dummy")
+
+    def _approach(self, p: _Participant) -> PartialAnimation:
+        """From the current hand to the grip target at the point of contact."""
+        if self.plan is None:
+            # The first character to approach plans the contact from the current state of both
+            # (positions, dimensions, dominance) and shares it; the second uses the same plan.
+            self.plan = self.feasibility()
+            self.arbiter.share(p.name, SHARED_PLAN, self.plan)
+        plan = self.arbiter.shared(p.name, SHARED_PLAN)
+        assert isinstance(plan, HandshakePlan)
+        start, orient = self._current(p)
+        tgt = grip_target(p.character.arm, plan.contact)
+        assert tgt.normal is not None and tgt.finger is not None
+        return PartialAnimation(line(start, tgt.position, self.timing.approach), orient,
+                                (tgt.normal, tgt.finger), label="approach")
+
+    def _shake(self, p: _Participant, t: float) -> PartialAnimation:
+        """Follow the one shared shake path, offset by this hand's palm offset."""
+        path = self.arbiter.shared(p.name, SHARED_PATH)
+        if path is None:
+            plan = self.arbiter.shared(p.name, SHARED_PLAN)
+            assert isinstance(plan, HandshakePlan)
+            # Shake vector from the elbows as measured now (shared poses via the arbiter).
+            me = p.pose
+            other = self.arbiter.partner_data(p.name)
+            assert me is not None and other is not None
+            elbows = {p.name: me.elbow, self.arbiter.partner(p.name): other["pose"].elbow}
+            el, er = elbows[self.names[0]], elbows[self.names[1]]
+            self.elbow_distance = float(np.linalg.norm(er - el))
+            tm = self.timing
+            path = ShakePath(plan.contact, shake_vector(el, er, self.params.shake_ratio),
+                             tm.shakes, tm.shake_hz, tm.grip_before, tm.grip_after)
+            self.arbiter.share(p.name, SHARED_PATH, path)
+            self.shake_path = path
+            self.t_shake = (t + tm.grip_before, t + tm.grip_before + path.shake_time)
+        assert isinstance(path, ShakePath)
+        tgt = grip_target(p.character.arm, path.contact)
+        assert tgt.normal is not None and tgt.finger is not None
+        return PartialAnimation(path, (tgt.normal, tgt.finger),
+                                offset=tgt.position - path.contact, label="shake")
+
+    def _to_neutral(self, p: _Participant, duration: float, label: str) -> PartialAnimation:
+        start, orient = self._current(p)
+        return PartialAnimation(line(start, p.neutral, duration), orient, p.neutral_orientation,
+                                label=label)
+
+    def _hold_neutral(self, p: _Participant) -> PartialAnimation:
+        return PartialAnimation(StaticTarget(p.neutral), p.neutral_orientation, label="neutral")
+
+
+__all__ = ["HandshakeInteraction", "HandshakeTiming"]

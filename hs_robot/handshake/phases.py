@@ -1,0 +1,66 @@
+"""The handshake phases as a finite-state machine per character (Fig. 6).
+
+States: N1/N2 neutral (initiator/other), D dummy, A1/A2 approach, S1/S2 shake, R1/R2 retreat.
+The transition table is data; :class:`PhaseMachine` refuses anything else.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+
+class Phase(enum.Enum):
+    N1 = "N1"
+    N2 = "N2"
+    D = "D"
+    A1 = "A1"
+    A2 = "A2"
+    S1 = "S1"
+    S2 = "S2"
+    R1 = "R1"
+    R2 = "R2"
+
+    @property
+    def kind(self) -> str:
+        """``neutral``, ``dummy``, ``approach``, ``shake`` or ``retreat``."""
+        return _KIND[self.value[0]]
+
+
+_KIND = {"N": "neutral", "D": "dummy", "A": "approach", "S": "shake", "R": "retreat"}
+
+#: Allowed transitions. The initiator returns from D to neutral on refusal; A -> S is the one
+#: synchronized transition (both characters take it on the same frame).
+TRANSITIONS: dict[Phase, frozenset[Phase]] = {
+    Phase.N1: frozenset({Phase.D}),
+    Phase.D: frozenset({Phase.A1, Phase.N1}),
+    Phase.A1: frozenset({Phase.S1}),
+    Phase.S1: frozenset({Phase.R1}),
+    Phase.R1: frozenset({Phase.N1}),
+    Phase.N2: frozenset({Phase.A2}),
+    Phase.A2: frozenset({Phase.S2}),
+    Phase.S2: frozenset({Phase.R2}),
+    Phase.R2: frozenset({Phase.N2}),
+}
+
+
+@dataclass
+class PhaseMachine:
+    """One character's phase state and its history of (state, start time [s])."""
+
+    state: Phase
+    history: list[tuple[Phase, float]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.history:
+            self.history.append((self.state, 0.0))
+
+    def go(self, to: Phase, t: float) -> None:
+        if to not in TRANSITIONS[self.state]:
+            raise ValueError(f"illegal phase transition {self.state.value} -> {to.value}")
+        self.state = to
+        self.history.append((to, t))
+
+    @property
+    def t_entered(self) -> float:
+        return self.history[-1][1]

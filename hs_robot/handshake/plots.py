@@ -1,0 +1,100 @@
+"""Plots of a recorded handshake (matplotlib, headless): the three error metrics over the shake
+phase, like the paper's Fig. 9, and a phase timeline of both characters."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from hs_robot.handshake.metrics import shake_frames
+
+_PHASE_COLOURS = {"N": "#bbbbbb", "D": "#f0c05a", "A": "#5aa0f0", "S": "#e0504a", "R": "#6cc070"}
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_run(rec: Mapping[str, npt.NDArray[Any]], report: Mapping[str, Any],
+             path: str | Path) -> Path:
+    """Write a PNG with the shake-phase errors [mm] and the phase timeline."""
+    plt = _pyplot()
+    left, right = (str(a) for a in rec["arms"][:2])
+    t = rec["t"]
+    fig, (ax_err, ax_ph) = plt.subplots(2, 1, figsize=(8, 6), height_ratios=[3, 1],
+                                        constrained_layout=True)
+    idx = shake_frames(rec, left, right)
+    idx = idx[idx + 1 < len(t)]
+    if idx.size:
+        hl, hr = rec[f"{left}/hand_m"][idx + 1], rec[f"{right}/hand_m"][idx + 1]
+        tl, tr = rec[f"{left}/target_m"][idx], rec[f"{right}/target_m"][idx]
+        ax_err.plot(t[idx], np.linalg.norm((hl - hr) - (tl - tr), axis=1) * 1e3, label="complete")
+        ax_err.plot(t[idx], np.linalg.norm(hl - tl, axis=1) * 1e3, label=f"hand 1 ({left})")
+        ax_err.plot(t[idx], np.linalg.norm(hr - tr, axis=1) * 1e3, label=f"hand 2 ({right})")
+        ax_err.legend(loc="upper right")
+    else:
+        ax_err.text(0.5, 0.5, f"no shake phase (outcome: {report.get('outcome')})",
+                    ha="center", va="center", transform=ax_err.transAxes)
+    ctl = "/".join(report.get("controllers", []))
+    ax_err.set_title(f"Shake-phase error, {ctl} on {report.get('backend')}")
+    ax_err.set_xlabel("time [s]")
+    ax_err.set_ylabel("error [mm]")
+    ax_err.grid(alpha=0.3)
+    _timeline(ax_ph, t, [(n, rec[f"{n}/phase"].astype(str)) for n in (left, right)])
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def _timeline(ax: Any, t: npt.NDArray[np.float64],
+              tracks: Sequence[tuple[str, npt.NDArray[np.str_]]]) -> None:
+    dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+    for row, (_, phases) in enumerate(tracks):
+        start = 0
+        for i in range(1, len(phases) + 1):
+            if i == len(phases) or phases[i] != phases[start]:
+                label = str(phases[start])
+                colour = _PHASE_COLOURS.get(label[:1], "#999999")
+                ax.barh(row, (i - start) * dt, left=t[start], color=colour, edgecolor="white")
+                ax.text(t[start] + (i - start) * dt / 2, row, label, ha="center", va="center",
+                        fontsize=8)
+                start = i
+    ax.set_yticks(range(len(tracks)), [n for n, _ in tracks])
+    ax.set_xlabel("time [s]")
+    ax.set_title("phases")
+
+
+def plot_hand_paths(runs: Sequence[tuple[str, Mapping[str, npt.NDArray[Any]]]],
+                    path: str | Path, title: str) -> Path:
+    """Top and side views of both hands' paths for several runs (Figs. 10-12)."""
+    plt = _pyplot()
+    fig, (top, side) = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True)
+    for label, rec in runs:
+        for arm, style in zip([str(a) for a in rec["arms"]], ("-", "--")):
+            h = rec[f"{arm}/hand_m"] * 1e3
+            (line,) = top.plot(h[:, 0], h[:, 1], style, label=f"{label}: {arm}")
+            side.plot(h[:, 0], h[:, 2], style, color=line.get_color())
+            e = rec[f"{arm}/elbow_m"][0] * 1e3
+            top.plot(e[0], e[1], "o", color=line.get_color(), ms=3)
+    top.set_title("top view")
+    top.set_xlabel("x [mm]")
+    top.set_ylabel("y [mm]")
+    top.axis("equal")
+    side.set_title("side view")
+    side.set_xlabel("x [mm]")
+    side.set_ylabel("z [mm]")
+    side.axis("equal")
+    top.legend(fontsize=7, loc="best")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

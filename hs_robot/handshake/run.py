@@ -1,0 +1,273 @@
+"""One handshake, end to end: characters, controllers, backend, bridge loop, report, recording.
+
+Everything that can be checked is checked before a backend is even built: settings, controller
+names, and whether a common reachable point of contact exists. Once the loop runs, the recording
+and the report are written whatever happens, faults included.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import platform
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from hs_robot.arm import ArmDescription
+from hs_robot.bridge import Bridge, BridgeConfig, BridgeResult
+from hs_robot.config import check_float
+from hs_robot.controllers import make_controller
+from hs_robot.errors import ConfigError
+from hs_robot.hal import Hal, backend_class
+from hs_robot.handshake.character import Character, facing_pair
+from hs_robot.handshake.interaction import HandshakeInteraction, HandshakeTiming
+from hs_robot.handshake.metrics import quantiles, shake_errors_mm, side_view_angles_deg
+from hs_robot.handshake.model import HandshakeParams
+from hs_robot.recording import Recorder, save_recording
+
+log = logging.getLogger(__name__)
+SCHEMA = "hs_robot.handshake/1"
+SIDES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class HandshakeSettings:
+    """Everything one handshake run needs. Pairs are (left, right); left initiates.
+
+    Attributes:
+        backend: registry name of the backend.
+        controllers: controller names.
+        dominance: each character's dominance, in [0, 1].
+        scale: each arm's scale, > 0.
+        separation: distance between the two bases [m] (default scene: facing on the x axis).
+        mountings: explicit ((x, y, z) [m], yaw [rad]) per character, overriding separation.
+        refuse: the right character refuses the invitation.
+        shakes, shake_hz: number and frequency [Hz] of shakes.
+        rate_hz: control rate [Hz].
+        realtime: pace the loop on the wall clock.
+        seed: seed for anything random (backends' noise, emulator faults).
+        backend_options: passed to the backend's constructor.
+        controller_params: per character, passed to ``make_controller``.
+        arm: the arm description both characters use (the embedded default when None).
+    """
+
+    backend: str = "mock"
+    controllers: tuple[str, str] = ("jt", "jt")
+    dominance: tuple[float, float] = (0.5, 0.5)
+    scale: tuple[float, float] = (1.0, 1.0)
+    separation: float = 0.40
+    mountings: tuple[tuple[tuple[float, float, float], float], ...] | None = None
+    refuse: bool = False
+    shakes: int = 3
+    shake_hz: float = 2.0
+    rate_hz: float = 60.0
+    realtime: bool = False
+    seed: int = 0
+    backend_options: Mapping[str, Any] = field(default_factory=dict)
+    controller_params: tuple[Mapping[str, Any], Mapping[str, Any]] = ({}, {})
+    arm: ArmDescription | None = None
+
+    def __post_init__(self) -> None:
+        for side, d in zip(SIDES, self.dominance):
+            check_float(float(d), "--dominance", f"{side} dominance", lo=0.0, hi=1.0)
+        for side, s in zip(SIDES, self.scale):
+            check_float(float(s), "--scale", f"{side} scale", lo=0.0, hi=10.0, lo_open=True)
+        check_float(self.separation, "--separation", "separation [m]", lo=0.0, hi=100.0,
+                    lo_open=True)
+        check_float(self.shake_hz, "--shake-hz", "shake frequency [Hz]", lo=0.1, hi=10.0)
+        check_float(self.rate_hz, "--rate", "control rate [Hz]", lo=1.0, hi=1000.0)
+        if isinstance(self.shakes, bool) or not 1 <= self.shakes <= 50:
+            raise ConfigError("--shakes", "number of shakes", f"must be in [1, 50], got "
+                              f"{self.shakes}")
+        if len(self.controllers) != 2 or len(self.dominance) != 2 or len(self.scale) != 2:
+            raise ConfigError("settings", "pairs", "controllers, dominance and scale take 2 "
+                              "values (left, right)")
+        if self.mountings is not None and len(self.mountings) != 2:
+            raise ConfigError("settings", "mountings", "takes 2 (position, yaw) pairs")
+
+    def characters(self) -> tuple[Character, Character]:
+        if self.mountings is None:
+            return facing_pair(self.separation, scales=self.scale, dominance=self.dominance,
+                               description=self.arm)
+        (pl, yl), (pr, yr) = self.mountings
+        return (
+            Character.build("left", pl, yl, scale=self.scale[0], dominance=self.dominance[0],
+                            description=self.arm),
+            Character.build("right", pr, yr, scale=self.scale[1], dominance=self.dominance[1],
+                            description=self.arm),
+        )
+
+    def timing(self) -> HandshakeTiming:
+        return HandshakeTiming(shakes=self.shakes, shake_hz=self.shake_hz)
+
+
+@dataclass
+class HandshakeRun:
+    """The outcome of :func:`run_handshake`."""
+
+    report: dict[str, Any]
+    recording: dict[str, npt.NDArray[Any]]
+    result: BridgeResult
+    interaction: HandshakeInteraction
+
+    @property
+    def outcome(self) -> str:
+        return str(self.report["outcome"])
+
+
+def run_handshake(
+    settings: HandshakeSettings,
+    *,
+    report_path: str | Path | None = None,
+    record_path: str | Path | None = None,
+    plot_path: str | Path | None = None,
+    params: HandshakeParams | None = None,
+    on_built: Callable[[HandshakeInteraction], None] | None = None,
+) -> HandshakeRun:
+    """Run one handshake and write the requested outputs (also after a fault).
+
+    Raises (before anything moves): ConfigError / ValueError for bad settings, UnknownNameError
+    for an unknown controller or backend, InteractionError when no common contact exists,
+    BackendError when the backend cannot connect.
+    """
+    np.random.seed(settings.seed)
+    left, right = settings.characters()
+    arms = {left.name: left.arm, right.name: right.arm}
+    controllers = {
+        ch.name: make_controller(name, ch.arm, **dict(cp))
+        for ch, name, cp in zip((left, right), settings.controllers, settings.controller_params)
+    }
+    interaction = HandshakeInteraction(left, right, settings.timing(), params,
+                                       refuse=settings.refuse)
+    plan = interaction.feasibility()  # fails here, before any backend exists
+    if on_built is not None:
+        on_built(interaction)
+    backend_cls = backend_class(settings.backend)
+    options = {"seed": settings.seed, **dict(settings.backend_options)}
+    backend = backend_cls(arms, **options)
+    cfg = BridgeConfig(rate_hz=settings.rate_hz, realtime=settings.realtime)
+    hal = Hal(backend, cfg.dt)
+    recorder = Recorder(arms)
+    backend.connect()
+    try:
+        bridge = Bridge(hal, interaction, controllers, cfg, recorder)
+        result = bridge.run()
+    finally:
+        extras: dict[str, Any] = {}
+        try:
+            extras = backend.report()
+        except Exception as exc:  # a report must still be written
+            log.error("backend report failed: %s", exc)
+        backend.disconnect()
+    recording = recorder.arrays()
+    report = build_report(settings, (left, right), interaction, result, hal, recording, extras,
+                          plan_contact=plan.contact)
+    if record_path is not None:
+        save_recording(record_path, recording)
+    if report_path is not None:
+        write_json(report_path, report)
+    if plot_path is not None:
+        from hs_robot.handshake.plots import plot_run
+
+        plot_run(recording, report, plot_path)
+    return HandshakeRun(report, recording, result, interaction)
+
+
+def build_report(
+    settings: HandshakeSettings,
+    characters: tuple[Character, Character],
+    interaction: HandshakeInteraction,
+    result: BridgeResult,
+    hal: Hal,
+    rec: Mapping[str, npt.NDArray[Any]],
+    extras: Mapping[str, Any],
+    *,
+    plan_contact: npt.NDArray[np.float64],
+) -> dict[str, Any]:
+    """The run report (schema ``hs_robot.handshake/1``); every key is present in every run."""
+    left, right = characters
+    summary = interaction.summary()
+    outcome = "aborted" if result.fault is not None else summary["outcome"]
+    if outcome == "pending":
+        outcome = "aborted"
+    contact = summary["contact_point_m"] or plan_contact.tolist()
+    elbow = summary["elbow_distance_m"]
+    if elbow is None and interaction.plan is not None:
+        elbow = interaction.plan.elbow_distance
+    shake = summary["shake_distance_m"]
+    angles = side_view_angles_deg(rec, left.name, right.name)
+    measured_shake = angles.pop("shake_distance_measured_mm", None)
+    report: dict[str, Any] = {
+        "schema": SCHEMA,
+        "outcome": outcome,
+        "fault": result.fault,
+        "backend": settings.backend,
+        "controllers": list(settings.controllers),
+        "characters": [
+            {
+                "name": ch.name,
+                "dominance": ch.dominance,
+                "scale": ch.scale,
+                "base_position_m": ch.arm.base_position.tolist(),
+                "yaw_rad": ch.arm.yaw,
+                "reach_m": ch.arm.reach,
+            }
+            for ch in characters
+        ],
+        "phases": {
+            name: [{"state": s, "t_start_s": round(t, 6)} for s, t in hist]
+            for name, hist in interaction.phase_history().items()
+        },
+        "contact_point_m": [float(v) for v in contact],
+        "contact_weight": None if interaction.plan is None else interaction.plan.weight,
+        "elbow_distance_mm": None if elbow is None else elbow * 1e3,
+        "shake_distance_mm": None if shake is None else shake * 1e3,
+        "shake_distance_measured_mm": measured_shake,
+        "angles_deg": angles,
+        "shake_errors_mm": shake_errors_mm(rec, left.name, right.name),
+        "controller_step_us": {n: quantiles(rec[f"{n}/step_us"]) for n in (left.name, right.name)},
+        "frame_us": quantiles(rec["frame_us"]),
+        "limit_violations": hal.stats.limit_violations,
+        "speed_clamps": hal.stats.speed_clamps,
+        "frames": result.frames,
+        "homing_frames": result.homing_frames,
+        "rate_hz": settings.rate_hz,
+        "realtime": settings.realtime or hal.backend.realtime,
+        "missed_deadlines": result.missed_deadlines,
+        "sim_time_s": result.sim_time_s,
+        "wall_time_s": result.wall_time_s,
+        "timing_s": {k: v for k, v in vars(interaction.timing).items()
+                     if isinstance(v, float)},
+        "shakes": settings.shakes,
+        "shake_hz": settings.shake_hz,
+        "seed": settings.seed,
+        "python": platform.python_version(),
+    }
+    for key, value in extras.items():
+        report.setdefault(key, value)
+    out: dict[str, Any] = _finite(report)
+    return out
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no NaN/inf: replace them by None."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def write_json(path: str | Path, data: Mapping[str, Any]) -> Path:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(data, indent=2) + "\n")
+    return p
