@@ -13,7 +13,12 @@ from typing import Any
 import numpy as np
 
 from hs_robot.arm import ArmModel
-from hs_robot.errors import NotConnectedError, SafetyError, TorqueDisabledError
+from hs_robot.errors import (
+    HardwareFaultError,
+    NotConnectedError,
+    SafetyError,
+    TorqueDisabledError,
+)
 from hs_robot.hal.base import Backend, FloatArray
 
 
@@ -23,6 +28,8 @@ class MockBackend(Backend):
     Options:
         initial: mapping arm name -> (n,) start angles [rad] (default: each arm's home pose).
         torque_on_connect: enable torque in ``connect`` (default True), as the real backends do.
+        fault_at: simulated time [s] after which every read raises HardwareFaultError, to
+            rehearse a servo fault without hardware.
     """
 
     name = "mock"
@@ -37,6 +44,9 @@ class MockBackend(Backend):
         self.torque = False
         self._torque_on_connect = bool(options.get("torque_on_connect", True))
         self.safe_stops = 0
+        self.time = 0.0
+        fault_at = options.get("fault_at")
+        self._fault_at = None if fault_at is None else float(fault_at)
 
     def connect(self) -> None:
         self.connected = True
@@ -50,6 +60,8 @@ class MockBackend(Backend):
 
     def read_positions(self) -> dict[str, FloatArray]:
         self._require_connected()
+        if self._fault_at is not None and self.time >= self._fault_at:
+            raise HardwareFaultError(f"mock: injected fault at t = {self._fault_at:g} s")
         return {k: v.copy() for k, v in self._q.items()}
 
     def write_targets(self, targets: Mapping[str, FloatArray]) -> None:
@@ -66,6 +78,7 @@ class MockBackend(Backend):
             self._goal[name] = t.copy()
 
     def advance(self, dt: float) -> None:
+        self.time += dt
         if not self.torque:
             return
         for name, arm in self.arms.items():
