@@ -3,7 +3,9 @@
 Keys: ``t`` (F,) [s]; per arm ``<arm>/q_cmd`` (F, n) and ``<arm>/q_meas`` (F, n) [rad],
 ``<arm>/hand_m``, ``<arm>/elbow_m`` (F, 3) measured positions [m], ``<arm>/target_m`` (F, 3)
 hand targets [m], ``<arm>/phase`` (F,) strings, ``<arm>/step_us`` (F,) controller cost [µs];
-``frame_us`` (F,) whole-frame cost [µs]; ``arms`` and ``joint_names``.
+``frame_us`` (F,) whole-frame cost [µs]; ``arms`` and ``joint_names``; per arm the scene it ran in,
+``<arm>/base_position_m`` (3,) [m], ``<arm>/yaw_rad`` and ``<arm>/scale`` (scalars), so a replay
+can rebuild the same arms.
 """
 
 from __future__ import annotations
@@ -88,6 +90,9 @@ class Recorder:
             out[f"{name}/target_m"] = np.asarray(tr.target, dtype=np.float64).reshape(-1, 3)
             out[f"{name}/phase"] = np.asarray(tr.phase, dtype=str)
             out[f"{name}/step_us"] = np.asarray(tr.step_us, dtype=np.float64)
+            out[f"{name}/base_position_m"] = arm.base_position
+            out[f"{name}/yaw_rad"] = np.asarray(arm.yaw, dtype=np.float64)
+            out[f"{name}/scale"] = np.asarray(arm.scale, dtype=np.float64)
         out["joint_names"] = np.asarray(list(names), dtype=str)
         return out
 
