@@ -26,7 +26,7 @@ def test_registry_knows_the_three_backends_and_rejects_others(arms: dict[str, Ar
     """mock, mujoco and dynamixel are registered; an unknown name lists the valid ones."""
     assert {"mock", "mujoco", "dynamixel"} <= set(backend_names())
     assert backend_class("mock") is MockBackend
-    with pytest.raises(UnknownNameError, match="valid: .*mock"):
+    with pytest.raises(UnknownNameError, match=r"valid: .*mock"):
         make_backend("nope", arms)
 
 

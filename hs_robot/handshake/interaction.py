@@ -18,6 +18,7 @@ from hs_robot.controllers import HandTarget
 from hs_robot.handshake.animation import PartialAnimation, ShakePath, line, unit
 from hs_robot.handshake.arbiter import Arbiter, InvitationState
 from hs_robot.handshake.character import Character
+from hs_robot.handshake.metrics import design_angles_deg
 from hs_robot.handshake.model import (
     HandshakeParams,
     HandshakePlan,
@@ -140,6 +141,7 @@ class HandshakeInteraction(Interaction):
         self.plan: HandshakePlan | None = None
         self.shake_path: ShakePath | None = None
         self.elbow_distance: float | None = None
+        self.elbows_at_contact: tuple[FloatArray, FloatArray] | None = None
         self.t_shake: tuple[float, float] | None = None
         self._targets: dict[str, HandTarget] = {}
 
@@ -197,6 +199,8 @@ class HandshakeInteraction(Interaction):
             "shake_distance_m": None if self.shake_path is None
             else float(np.linalg.norm(self.shake_path.shake)),
             "t_shake_s": self.t_shake,
+            "design_angles_deg": None if self.shake_path is None or self.elbows_at_contact is None
+            else design_angles_deg(self.elbows_at_contact, self.shake_path.shake),
         }
 
     # --- the phase machine ----------------------------------------------------------------------
@@ -288,6 +292,7 @@ class HandshakeInteraction(Interaction):
             elbows = {p.name: me.elbow, self.arbiter.partner(p.name): other["pose"].elbow}
             el, er = elbows[self.names[0]], elbows[self.names[1]]
             self.elbow_distance = float(np.linalg.norm(er - el))
+            self.elbows_at_contact = (el.copy(), er.copy())
             tm = self.timing
             path = ShakePath(plan.contact, shake_vector(el, er, self.params.shake_ratio),
                              tm.shakes, tm.shake_hz, tm.grip_before, tm.grip_after)

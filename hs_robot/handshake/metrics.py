@@ -80,6 +80,14 @@ def side_view_angles_deg(rec: Arrays, left: str, right: str) -> dict[str, float 
     }
 
 
+def design_angles_deg(elbows: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]],
+                      shake: npt.NDArray[np.float64]) -> dict[str, float]:
+    """EF, SF, SE [deg] of the designed shake: the elbow line as measured when the shake
+    started and the shake vector built from it (SE is 90 by construction)."""
+    elbow = elbows[1] - elbows[0]
+    return {"EF": _floor_angle(elbow), "SF": _floor_angle(shake), "SE": _line_angle(elbow, shake)}
+
+
 def _floor_angle(v: npt.NDArray[np.float64]) -> float:
     return math.degrees(math.atan2(abs(float(v[2])), math.hypot(float(v[0]), float(v[1]))))
 

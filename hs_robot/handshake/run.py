@@ -230,6 +230,7 @@ def build_report(
         "shake_distance_mm": None if shake is None else shake * 1e3,
         "shake_distance_measured_mm": measured_shake,
         "angles_deg": angles,
+        "design_angles_deg": summary["design_angles_deg"],
         "shake_errors_mm": shake_errors_mm(rec, left.name, right.name),
         "controller_step_us": {n: quantiles(rec[f"{n}/step_us"]) for n in (left.name, right.name)},
         "frame_us": quantiles(rec["frame_us"]),
