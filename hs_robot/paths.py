@@ -84,21 +84,31 @@ class SplinePath(MotionPath):
         self.points = pts
         seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         total = float(seg.sum())
+        self._line: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         if total < 1e-12:
             self._spline = None
             self._p0 = pts[0].copy()
             return
         keep = np.concatenate([[True], seg > 1e-12])  # drop repeated points
         pts = pts[keep]
+        self._p0 = pts[0].copy()
+        if len(pts) == 2:
+            # A straight segment: the B-spline of degree 1 is the lerp; evaluate it directly
+            # (scipy's call overhead is ~10x the arithmetic, and this runs every frame).
+            self._spline = None
+            self._line = (tuple(pts[0].tolist()), tuple((pts[1] - pts[0]).tolist()))
+            return
         u = np.concatenate([[0.0], np.cumsum(seg[seg > 1e-12])]) / total
         k = min(3, len(pts) - 1)
         self._spline = make_interp_spline(u, pts, k=k)
-        self._p0 = pts[0].copy()
 
     def sample(self, t: float) -> FloatArray:
+        s = min_jerk(t / self.duration)
+        if self._line is not None:
+            (x, y, z), (dx, dy, dz) = self._line
+            return np.array((x + s * dx, y + s * dy, z + s * dz))
         if self._spline is None:
             p0: FloatArray = self._p0.copy()
             return p0
-        s = min_jerk(t / self.duration)
         out: FloatArray = np.asarray(self._spline(s), dtype=np.float64)
         return out

@@ -7,6 +7,7 @@ outputs so that what they return is already admissible.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -66,6 +67,8 @@ def limit_command(
         SafetyError: a non-finite command or previous value, or a bad ``dt``; nothing may be
             sent then.
     """
+    # Plain floats: on 5-6 joints numpy's per-call overhead costs more than the arithmetic, and
+    # this runs for every arm on every frame.
     q = np.asarray(q_cmd, dtype=np.float64)
     prev = np.asarray(q_prev, dtype=np.float64)
     lim = np.asarray(limits, dtype=np.float64)
@@ -75,17 +78,25 @@ def limit_command(
             f"shape mismatch: command {q.shape}, previous {prev.shape}, limits {lim.shape}, "
             f"speeds {speed.shape}"
         )
-    if not np.isfinite(q).all():
-        raise SafetyError(f"non-finite joint command {q.tolist()} refused")
-    if not np.isfinite(prev).all():
-        raise SafetyError(f"non-finite previous command {prev.tolist()}")
-    if not (np.isfinite(dt) and dt > 0):
+    if not (math.isfinite(dt) and dt > 0):
         raise SafetyError(f"control period dt must be finite and > 0 s, got {dt}")
-    lo, hi = lim[:, 0], lim[:, 1]
-    inside = np.clip(q, lo, hi)
-    position_clamped = np.abs(inside - q) > tol
-    step = speed * dt
-    base = np.clip(prev, lo, hi)
-    limited = np.clip(inside, base - step, base + step)
-    speed_clamped = np.abs(limited - inside) > tol
-    return LimitedCommand(limited, position_clamped, speed_clamped)
+    qs: list[float] = q.tolist()
+    ps: list[float] = prev.tolist()
+    if not all(math.isfinite(v) for v in qs):
+        raise SafetyError(f"non-finite joint command {qs} refused")
+    if not all(math.isfinite(v) for v in ps):
+        raise SafetyError(f"non-finite previous command {ps}")
+    out: list[float] = []
+    pos_flags: list[bool] = []
+    spd_flags: list[bool] = []
+    for v, p, (lo, hi), vmax in zip(qs, ps, lim.tolist(), speed.tolist()):
+        inside = lo if v < lo else hi if v > hi else v
+        base = lo if p < lo else hi if p > hi else p
+        step = vmax * dt
+        limited = base - step if inside < base - step else base + step if inside > base + step \
+            else inside
+        pos_flags.append(abs(inside - v) > tol)
+        spd_flags.append(abs(limited - inside) > tol)
+        out.append(limited)
+    return LimitedCommand(np.array(out, dtype=np.float64), np.array(pos_flags, dtype=bool),
+                          np.array(spd_flags, dtype=bool))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import abc
 import logging
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -126,7 +127,7 @@ class Hal:
         """Measured joint angles; the first read also seeds the previous command."""
         q = self.backend.read_positions()
         for name, v in q.items():
-            if not np.isfinite(v).all():
+            if not math.isfinite(sum(v.tolist())):  # any NaN/inf makes the sum non-finite
                 raise SafetyError(f"arm {name}: non-finite measured position {v.tolist()}")
             self._last.setdefault(name, np.array(v, dtype=np.float64))
         return q

@@ -7,6 +7,7 @@ target outside the joint limits is an error (the HAL must have clamped it alread
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -70,20 +71,26 @@ class MockBackend(Backend):
             raise TorqueDisabledError("mock: goal written while torque is off")
         for name, t in targets.items():
             arm = self.arms[name]
-            t = np.asarray(t, dtype=np.float64)
-            if not np.isfinite(t).all():
-                raise SafetyError(f"mock: non-finite goal for {name}")
-            if np.any(t < arm.limits[:, 0] - 1e-9) or np.any(t > arm.limits[:, 1] + 1e-9):
-                raise SafetyError(f"mock: goal for {name} outside joint limits: {t.tolist()}")
-            self._goal[name] = t.copy()
+            goal = np.array(t, dtype=np.float64)
+            for v, (lo, hi) in zip(goal.tolist(), arm.limits.tolist()):
+                if not math.isfinite(v):
+                    raise SafetyError(f"mock: non-finite goal for {name}")
+                if v < lo - 1e-9 or v > hi + 1e-9:
+                    raise SafetyError(f"mock: goal for {name} outside joint limits: "
+                                      f"{goal.tolist()}")
+            self._goal[name] = goal
 
     def advance(self, dt: float) -> None:
         self.time += dt
         if not self.torque:
             return
         for name, arm in self.arms.items():
-            step = arm.max_speed * dt
-            self._q[name] = self._q[name] + np.clip(self._goal[name] - self._q[name], -step, step)
+            moved = []
+            for q, g, v in zip(self._q[name].tolist(), self._goal[name].tolist(),
+                               arm.max_speed.tolist()):
+                step = v * dt
+                moved.append(q + (step if g - q > step else -step if g - q < -step else g - q))
+            self._q[name] = np.array(moved, dtype=np.float64)
 
     def safe_stop(self) -> None:
         self.safe_stops += 1

@@ -99,6 +99,7 @@ class PartialAnimation:
             self._n1, self._f1 = (np.asarray(v, dtype=np.float64) for v in end_orientation)
         self._fixed = bool(np.allclose(self._n0, self._n1) and np.allclose(self._f0, self._f1))
         self._offset = None if offset is None else np.asarray(offset, dtype=np.float64)
+        self._vecs = tuple(v.tolist() for v in (self._f0, self._f1, self._n0, self._n1))
         self._blend_time = path.duration if math.isfinite(path.duration) else 1.0
 
     @property
@@ -113,10 +114,16 @@ class PartialAnimation:
         if self._fixed:
             return self._n1, self._f1
         s = min_jerk(t / self._blend_time)
-        f = unit(self._f0 + s * (self._f1 - self._f0))
-        n = self._n0 + s * (self._n1 - self._n0)
-        n = unit(n - float(n @ f) * f)
-        return n, f
+        # Plain floats: this runs every frame for every arm.
+        f0, f1, n0, n1 = self._vecs
+        f = [a + s * (b - a) for a, b in zip(f0, f1)]
+        fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) or 1.0
+        f = [c / fn for c in f]
+        n = [a + s * (b - a) for a, b in zip(n0, n1)]
+        d = n[0] * f[0] + n[1] * f[1] + n[2] * f[2]
+        n = [a - d * b for a, b in zip(n, f)]
+        nn = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) or 1.0
+        return np.array([c / nn for c in n]), np.array(f)
 
     def target(self, t: float) -> HandTarget:
         p = self.path.sample(t)
