@@ -9,6 +9,7 @@ non-finite target raises ``ValueError`` before any state changes.
 from __future__ import annotations
 
 import abc
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
@@ -21,22 +22,33 @@ from hs_robot.arm import ArmModel
 FloatArray = npt.NDArray[np.float64]
 
 
-def _vec3(value: npt.ArrayLike, what: str) -> FloatArray:
-    v = np.array(value, dtype=np.float64).reshape(-1)
+def _as3(value: npt.ArrayLike, what: str) -> tuple[FloatArray, float, float, float]:
+    """A private copy of a 3-vector and its components (plain floats: cheaper checks)."""
+    v = np.array(value, dtype=np.float64)
     if v.shape != (3,):
-        raise ValueError(f"{what} must have 3 components, got shape {v.shape}")
-    if not np.isfinite(v).all():
-        raise ValueError(f"{what} must be finite, got {v.tolist()}")
+        v = v.reshape(-1)
+        if v.shape != (3,):
+            raise ValueError(f"{what} must have 3 components, got shape {v.shape}")
+    x, y, z = v.tolist()
+    return v, x, y, z
+
+
+def _vec3(value: npt.ArrayLike, what: str) -> FloatArray:
+    v, x, y, z = _as3(value, what)
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"{what} must be finite, got {[x, y, z]}")
     v.setflags(write=False)
     return v
 
 
 def _unit3(value: npt.ArrayLike, what: str) -> FloatArray:
-    v = _vec3(value, what)
-    n = float(np.linalg.norm(v))
+    _, x, y, z = _as3(value, what)
+    n = math.sqrt(x * x + y * y + z * z)
+    if not math.isfinite(n):
+        raise ValueError(f"{what} must be finite, got {[x, y, z]}")
     if n < 1e-9:
         raise ValueError(f"{what} must be a non-zero vector")
-    u = v / n
+    u = np.array((x / n, y / n, z / n))
     u.setflags(write=False)
     return u
 
