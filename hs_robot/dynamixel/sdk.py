@@ -1,0 +1,188 @@
+"""The part of ``dynamixel-sdk`` (4.x, Protocol 2.0) that hs_robot uses, written down as types.
+
+The SDK ships no type information, so its surface is described here as :class:`typing.Protocol`
+classes and reached through one :class:`Sdk` bundle of constructors. Bus code is written against
+these protocols and type-checks; :func:`load_sdk` imports the real package lazily, so modules that
+merely mention the backend do not need the SDK installed.
+
+SDK behaviour the bus code relies on (dynamixel-sdk 4.1.0 sources):
+
+* ``PortHandler.openPort`` raises ``serial.SerialException`` (an ``OSError``) when the device
+  cannot be opened; ``setBaudRate`` returns False for a rate outside its list.
+* Every ``*TxRx`` call returns a communication result (``COMM_SUCCESS`` = 0 or a negative code)
+  and, where a status packet arrived, its error byte; both must be checked.
+* ``GroupSyncRead.getData`` returns 0 for a servo whose reply was lost: check ``isAvailable``.
+* Its receive loop polls ``readPort`` on a port opened with ``timeout=0``: a busy wait that,
+  with two bus threads on one interpreter, halves the throughput and causes spurious timeouts.
+  A blocking read timeout of about 1 ms on ``PortHandler.ser`` makes the wait sleep in
+  ``select`` instead (the SDK still applies its own packet timeout between reads).
+* Packet timeouts come from ``dynamixel_sdk.port_handler.LATENCY_TIMER`` read at call time; the
+  name re-exported by the package is a copy, so :meth:`Sdk.set_latency_timer` sets the module's.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from hs_robot.errors import BackendError
+
+#: Communication result codes (``dynamixel_sdk.robotis_def``).
+COMM_SUCCESS = 0
+COMM_RX_TIMEOUT = -3001
+COMM_RX_CORRUPT = -3002
+#: Broadcast ID: instructions to it get no status packet (except ping and the group reads).
+BROADCAST_ID = 0xFE
+#: Highest unicast ID.
+MAX_ID = 0xFC
+#: Status packet error byte: bit 7 flags a hardware alert (read Hardware Error Status).
+ERRBIT_ALERT = 0x80
+
+
+class Serial(Protocol):
+    """The ``serial.Serial`` a PortHandler holds (only what hs_robot touches)."""
+
+    timeout: float | None
+
+
+class PortHandler(Protocol):
+    """One serial port (``dynamixel_sdk.PortHandler``). Not thread-safe: one thread per port.
+
+    ``ser`` is the pyserial port, created with ``timeout=0`` so that the SDK's receive loop
+    spins; :class:`~hs_robot.dynamixel.bus.DynamixelBus` gives it a short blocking timeout.
+    """
+
+    is_open: bool
+    is_using: bool
+    ser: Serial
+
+    def openPort(self) -> bool: ...  # noqa: N802 - SDK names
+
+    def closePort(self) -> None: ...  # noqa: N802
+
+    def setBaudRate(self, baudrate: int) -> bool: ...  # noqa: N802
+
+    def getBaudRate(self) -> int: ...  # noqa: N802
+
+    def getPortName(self) -> str: ...  # noqa: N802
+
+    def clearPort(self) -> None: ...  # noqa: N802
+
+    def getBytesAvailable(self) -> int: ...  # noqa: N802
+
+    def readPort(self, length: int) -> bytes: ...  # noqa: N802
+
+
+class PacketHandler(Protocol):
+    """Protocol 2.0 packet handler (``dynamixel_sdk.PacketHandler(2.0)``)."""
+
+    def ping(self, port: PortHandler, dxl_id: int) -> tuple[int, int, int]:
+        """-> (model number, comm result, error byte)."""
+        ...
+
+    def broadcastPing(  # noqa: N802
+        self, port: PortHandler
+    ) -> tuple[dict[int, list[int]], int]:
+        """-> ({id: [model number, firmware version]}, comm result)."""
+        ...
+
+    def readTxRx(  # noqa: N802
+        self, port: PortHandler, dxl_id: int, address: int, length: int
+    ) -> tuple[list[int], int, int]:
+        """-> (bytes read, comm result, error byte)."""
+        ...
+
+    def writeTxRx(  # noqa: N802
+        self, port: PortHandler, dxl_id: int, address: int, length: int, data: list[int]
+    ) -> tuple[int, int]:
+        """-> (comm result, error byte)."""
+        ...
+
+    def reboot(self, port: PortHandler, dxl_id: int) -> tuple[int, int]: ...
+
+    def getTxRxResult(self, result: int) -> str: ...  # noqa: N802
+
+    def getRxPacketError(self, error: int) -> str: ...  # noqa: N802
+
+
+class GroupSyncRead(Protocol):
+    """Sync read (and fast sync read) of one address range from several servos."""
+
+    def addParam(self, dxl_id: int) -> bool: ...  # noqa: N802
+
+    def clearParam(self) -> None: ...  # noqa: N802
+
+    def txRxPacket(self) -> int: ...  # noqa: N802
+
+    def fastSyncRead(self) -> int: ...  # noqa: N802
+
+    def isAvailable(self, dxl_id: int, address: int, data_length: int) -> bool: ...  # noqa: N802
+
+    def getData(self, dxl_id: int, address: int, data_length: int) -> int: ...  # noqa: N802
+
+
+class GroupSyncWrite(Protocol):
+    """Sync write of one address range to several servos (no status packets)."""
+
+    def addParam(self, dxl_id: int, data: list[int]) -> bool: ...  # noqa: N802
+
+    def changeParam(self, dxl_id: int, data: list[int]) -> bool: ...  # noqa: N802
+
+    def clearParam(self) -> None: ...  # noqa: N802
+
+    def txPacket(self) -> int: ...  # noqa: N802
+
+
+@dataclass(frozen=True)
+class Sdk:
+    """Constructors of the SDK objects, and the latency-timer setting.
+
+    Attributes:
+        port_handler: ``PortHandler(port_name)``.
+        packet_handler: ``PacketHandler(protocol_version)``.
+        group_sync_read: ``GroupSyncRead(port, packet_handler, start_address, length)``.
+        group_sync_write: ``GroupSyncWrite(port, packet_handler, start_address, length)``.
+        set_latency_timer: sets the latency [ms] the SDK assumes in its packet timeouts.
+        get_latency_timer: the latency [ms] the SDK assumes now.
+    """
+
+    port_handler: Callable[[str], PortHandler]
+    packet_handler: Callable[[float], PacketHandler]
+    group_sync_read: Callable[[PortHandler, PacketHandler, int, int], GroupSyncRead]
+    group_sync_write: Callable[[PortHandler, PacketHandler, int, int], GroupSyncWrite]
+    set_latency_timer: Callable[[float], None]
+    get_latency_timer: Callable[[], float]
+
+
+def load_sdk() -> Sdk:
+    """Import ``dynamixel_sdk`` and return its constructors.
+
+    Raises:
+        BackendError: the package is not installed.
+    """
+    try:
+        package: Any = importlib.import_module("dynamixel_sdk")
+        port_module: Any = importlib.import_module("dynamixel_sdk.port_handler")
+    except ImportError as exc:
+        raise BackendError(
+            f"the Dynamixel backend needs dynamixel-sdk (pip install dynamixel-sdk): {exc}"
+        ) from None
+
+    def set_latency_timer(ms: float) -> None:
+        # The SDK computes timeouts from the module global at call time; the package-level
+        # name is a copy made at import and changing it has no effect.
+        port_module.LATENCY_TIMER = ms
+
+    def get_latency_timer() -> float:
+        return float(port_module.LATENCY_TIMER)
+
+    return Sdk(
+        port_handler=package.PortHandler,
+        packet_handler=package.PacketHandler,
+        group_sync_read=package.GroupSyncRead,
+        group_sync_write=package.GroupSyncWrite,
+        set_latency_timer=set_latency_timer,
+        get_latency_timer=get_latency_timer,
+    )

@@ -1,0 +1,381 @@
+"""Servo tools as library functions: scan, apply, verify, calibrate, torque off.
+
+Nothing here prompts or prints: the ``hs-robot servo`` command (:mod:`hs_robot.cli.servo`) holds
+the dialogue and the tables, and calls these functions. They open the buses one after another
+(no realtime needs) and close them again.
+
+What a config *means* on the servos is defined once, here: :func:`eeprom_settings` (written by
+``servo apply`` with torque off, checked by ``servo verify`` and at every backend connect) and
+:func:`ram_settings` (written by the backend at connect; RAM forgets them at power-off).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from hs_robot.dynamixel.bus import DynamixelBus, PingReply
+from hs_robot.dynamixel.config import BusConfig, FirmwareConfig, ServoConfig
+from hs_robot.dynamixel.sdk import Sdk
+from hs_robot.dynamixel.tables import all_tables
+from hs_robot.errors import BackendError, HardwareFaultError
+
+log = logging.getLogger(__name__)
+
+#: Baud rates ``dynamixel-sdk`` can set (it stops at 4 Mbit/s).
+SDK_BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 576000, 921600,
+                  1000000, 1152000, 2000000, 2500000, 3000000, 3500000, 4000000)
+
+
+def eeprom_settings(servo: ServoConfig) -> dict[str, int]:
+    """EEPROM register values a config prescribes for one servo (register name -> value).
+
+    Drive Mode is 0 because direction is applied in software (``ServoConfig.direction``) and the
+    profile must be velocity-based for ``profile_velocity`` to mean a speed. Homing Offset is 0
+    because zero offsets live in the config and its calibration file. Position limits matter in
+    position mode only (the multi-turn modes ignore them), so only then are they prescribed.
+    """
+    table = servo.table
+    out = {
+        "return_delay_time": servo.return_delay_time,
+        "drive_mode": 0,
+        "operating_mode": servo.mode_value,
+        "homing_offset": 0,
+    }
+    if servo.mode == "position":
+        out["min_position_limit"] = servo.min_position_ticks
+        out["max_position_limit"] = servo.max_position_ticks
+    if servo.current_limit is not None and "current_limit" in table:
+        out["current_limit"] = servo.current_limit
+    return out
+
+
+def ram_settings(servo: ServoConfig) -> dict[str, int]:
+    """RAM register values written at every connect (torque may be on).
+
+    In current-based position mode Goal Current caps the current, so it is set to the
+    configured current limit (a Goal Current of 0 would leave the servo limp).
+    """
+    out = {
+        "profile_acceleration": servo.profile_acceleration,
+        "profile_velocity": servo.profile_velocity,
+        "position_p_gain": servo.position_p_gain,
+        "position_i_gain": servo.position_i_gain,
+        "position_d_gain": servo.position_d_gain,
+    }
+    if (servo.mode == "current_based_position" and servo.current_limit is not None
+            and "goal_current" in servo.table):
+        out["goal_current"] = servo.current_limit
+    return out
+
+
+class Difference(NamedTuple):
+    """One servo setting that is not what the config prescribes.
+
+    ``expected``/``actual`` are register values; ``actual`` is None when the servo did not
+    answer (then ``register`` is ``"presence"``) and ``note`` says more.
+    """
+
+    bus: str
+    id: int
+    joint: str
+    register: str
+    expected: int | None
+    actual: int | None
+    note: str = ""
+
+
+class ServoOutcome(NamedTuple):
+    """The result of one per-servo action (e.g. torque off): ``error`` is "" on success."""
+
+    bus: str
+    id: int
+    joint: str
+    error: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+
+@dataclass(frozen=True)
+class ScanResult:
+    """One servo found by :func:`scan`."""
+
+    port: str
+    baud: int
+    id: int
+    model_number: int
+    model: str | None
+    firmware_version: int | None
+
+
+@dataclass(frozen=True)
+class ApplyResult:
+    """What :func:`apply` wrote and what still differs after reading back."""
+
+    written: tuple[tuple[str, int, str, str, int], ...]  # (bus, id, joint, register, value)
+    differences: tuple[Difference, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.differences
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers
+
+
+@contextmanager
+def open_buses(config: FirmwareConfig, *, sdk: Sdk | None = None,
+               retries: int = 2) -> Iterator[dict[str, DynamixelBus]]:
+    """Open every bus of a config (closing them all on exit)."""
+    buses: dict[str, DynamixelBus] = {}
+    try:
+        for name, bc in config.buses.items():
+            servos = [s for _, s in config.servos_on_bus(name)]
+            bus = DynamixelBus(bc, servos, sdk, retries=retries)
+            bus.open()
+            buses[name] = bus
+        yield buses
+    finally:
+        for bus in buses.values():
+            bus.close()
+
+
+def _owner(config: FirmwareConfig, bus: str) -> dict[int, tuple[str, ServoConfig]]:
+    return {s.id: (arm, s) for arm, s in config.servos_on_bus(bus)}
+
+
+def presence_differences(bus: DynamixelBus, servos: Sequence[ServoConfig]
+                         ) -> tuple[list[Difference], list[ServoConfig]]:
+    """Ping every servo: (differences for the silent or wrong-model ones, the others)."""
+    diffs: list[Difference] = []
+    good: list[ServoConfig] = []
+    for s in servos:
+        try:
+            model = bus.ping(s.id)
+        except HardwareFaultError as exc:
+            diffs.append(Difference(bus.name, s.id, s.joint, "presence", None, None, str(exc)))
+            continue
+        if model != s.table.model_number:
+            found = PingReply(s.id, model).model or "unknown model"
+            diffs.append(Difference(bus.name, s.id, s.joint, "model_number",
+                                    s.table.model_number, model,
+                                    f"expected {s.model}, found {found} ({model})"))
+            continue
+        good.append(s)
+    return diffs, good
+
+
+def eeprom_differences(bus: DynamixelBus, servos: Sequence[ServoConfig]) -> list[Difference]:
+    """Model number and EEPROM settings of the servos, against the config.
+
+    Servos that do not answer a ping are ``presence`` differences. One sync read per bus reads
+    every servo's EEPROM settings (the layout agrees across the X series).
+    """
+    diffs, present = presence_differences(bus, servos)
+    if not present:
+        return diffs
+    wanted = {s.id: eeprom_settings(s) for s in present}
+    regs = {s.id: tuple(s.table[name] for name in wanted[s.id]) for s in present}
+    values = bus.sync_read(regs)
+    for s in present:
+        for name, expected in wanted[s.id].items():
+            actual = values[s.id][name]
+            if actual != expected:
+                diffs.append(Difference(bus.name, s.id, s.joint, name, expected, actual))
+    return diffs
+
+
+def _check_present(bus: DynamixelBus, servos: Sequence[ServoConfig]) -> None:
+    """BackendError unless every servo answers with its configured model."""
+    bad, _ = presence_differences(bus, servos)
+    if bad:
+        raise BackendError(f"bus {bus.name} ({bus.port_name}): " + "; ".join(
+            f"ID {d.id} ({d.joint}): {d.note}" for d in bad))
+
+
+# ---------------------------------------------------------------------------------------------
+# the tools
+
+
+def scan(port: str, bauds: Sequence[int] | None = None, *, sdk: Sdk | None = None
+         ) -> list[ScanResult]:
+    """Every servo that answers a broadcast ping on ``port``, at each baud rate tried.
+
+    Args:
+        port: serial device.
+        bauds: baud rates to try [bit/s]; default 1 Mbit/s. :func:`scan_baud_rates` lists all.
+
+    Raises:
+        BackendError: the port cannot be opened or a baud rate cannot be set.
+    """
+    results: list[ScanResult] = []
+    for baud in bauds or (1_000_000,):
+        bus = DynamixelBus(BusConfig(name="scan", port=port, baud=baud), [], sdk)
+        bus.open()
+        try:
+            for reply in bus.broadcast_ping().values():
+                results.append(ScanResult(port, baud, reply.id, reply.model_number, reply.model,
+                                          reply.firmware_version))
+        finally:
+            bus.close()
+    return results
+
+
+def scan_baud_rates() -> list[int]:
+    """Every baud rate some known servo model supports and the SDK can set [bit/s]."""
+    rates = {r for t in all_tables().values() for r in t.baud_rates.values()}
+    return sorted(r for r in rates if r in SDK_BAUD_RATES)
+
+
+def verify(config: FirmwareConfig, *, sdk: Sdk | None = None) -> list[Difference]:
+    """Every difference between the servos and the config (empty when they agree)."""
+    diffs: list[Difference] = []
+    with open_buses(config, sdk=sdk) as buses:
+        for name, bus in buses.items():
+            servos = [s for _, s in config.servos_on_bus(name)]
+            diffs += eeprom_differences(bus, servos)
+    return diffs
+
+
+def apply(config: FirmwareConfig, *, sdk: Sdk | None = None) -> ApplyResult:
+    """Write the config's EEPROM settings (torque off first), read them back and compare.
+
+    Every configured servo must answer with the configured model before anything is written.
+
+    Raises:
+        BackendError: a servo is missing or of another model (nothing written on that bus).
+        HardwareFaultError: a servo refused a write.
+    """
+    written: list[tuple[str, int, str, str, int]] = []
+    with open_buses(config, sdk=sdk) as buses:
+        for name, bus in buses.items():
+            servos = [s for _, s in config.servos_on_bus(name)]
+            _check_present(bus, servos)
+            for s in servos:
+                bus.write(s.id, "torque_enable", 0)
+                for reg, value in eeprom_settings(s).items():
+                    if bus.read(s.id, reg) != value:
+                        bus.write(s.id, reg, value)
+                        written.append((name, s.id, s.joint, reg, value))
+        diffs: list[Difference] = []
+        for name, bus in buses.items():
+            diffs += eeprom_differences(bus, [s for _, s in config.servos_on_bus(name)])
+    for d in diffs:
+        log.error("apply: %s ID %d %s: expected %s, read back %s", d.bus, d.id, d.register,
+                  d.expected, d.actual)
+    return ApplyResult(tuple(written), tuple(diffs))
+
+
+def torque_off(config: FirmwareConfig, *, sdk: Sdk | None = None) -> list[ServoOutcome]:
+    """Switch torque off on every configured servo, each attempted whatever the others do."""
+    out: list[ServoOutcome] = []
+    with open_buses(config, sdk=sdk) as buses:
+        for name, bus in buses.items():
+            for _, s in config.servos_on_bus(name):
+                try:
+                    bus.write(s.id, "torque_enable", 0)
+                    out.append(ServoOutcome(name, s.id, s.joint))
+                except HardwareFaultError as exc:
+                    log.error("torque off: %s", exc)
+                    out.append(ServoOutcome(name, s.id, s.joint, str(exc)))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# calibration
+
+#: Calibration poses: joint angles [rad] the arm is held in while offsets are recorded.
+#: ``zero``: every joint at 0 rad (arm straight out along +x, level, gripper closed).
+CALIBRATION_POSES = ("zero", "home")
+
+
+def calibration_pose(config: FirmwareConfig, pose: str,
+                     homes: Mapping[str, Sequence[float]] | None = None
+                     ) -> dict[str, dict[str, float]]:
+    """Joint angles [rad] per arm and joint (gripper included) for a named calibration pose.
+
+    Args:
+        pose: ``"zero"`` (all 0 rad) or ``"home"`` (each arm's home pose, gripper at 0 rad).
+        homes: arm name -> (n,) home angles [rad], needed for ``"home"``.
+    """
+    if pose not in CALIBRATION_POSES:
+        raise ValueError(f"calibration pose must be one of {list(CALIBRATION_POSES)}, "
+                         f"got {pose!r}")
+    out: dict[str, dict[str, float]] = {}
+    for arm_name, arm in config.arms.items():
+        angles = {s.joint: 0.0 for s in arm.servos}
+        if pose == "home":
+            if homes is None or arm_name not in homes:
+                raise ValueError(f"no home pose given for arm {arm_name!r}")
+            home = list(homes[arm_name])
+            if len(home) != len(arm.joints):
+                raise ValueError(f"home pose of {arm_name!r} has {len(home)} angles, the arm "
+                                 f"has {len(arm.joints)} joints")
+            for s, q in zip(arm.joints, home):
+                angles[s.joint] = float(q)
+        out[arm_name] = angles
+    return out
+
+
+def read_present_ticks(config: FirmwareConfig, *, sdk: Sdk | None = None
+                       ) -> dict[str, dict[str, int]]:
+    """Present Position [ticks] of every servo, per arm and joint (torque is not touched)."""
+    out: dict[str, dict[str, int]] = {a: {} for a in config.arms}
+    with open_buses(config, sdk=sdk) as buses:
+        for name, bus in buses.items():
+            owners = _owner(config, name)
+            _check_present(bus, [s for _, s in owners.values()])
+            ticks = bus.sync_read_register("present_position", list(owners))
+            for i, (arm, s) in owners.items():
+                out[arm][s.joint] = ticks[i]
+    return out
+
+
+def zero_offsets(config: FirmwareConfig, present_ticks: Mapping[str, Mapping[str, int]],
+                 pose: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, int]]:
+    """Zero offsets [ticks] that make the measured ticks read as the pose's angles.
+
+    With ``ticks = 2048 + offset + direction * rad * 4096 / 2π``, the new offset is the old one
+    plus the difference between the measured ticks and the ticks the old offset predicts.
+    """
+    out: dict[str, dict[str, int]] = {}
+    for arm_name, ticks in present_ticks.items():
+        arm = config.arms[arm_name]
+        out[arm_name] = {}
+        for joint, t in ticks.items():
+            s = arm.servo(joint)
+            q = pose[arm_name][joint]
+            if not math.isfinite(q):
+                raise ValueError(f"pose angle for {arm_name}/{joint} is not finite")
+            out[arm_name][joint] = s.zero_offset_ticks + (int(t) - s.rad_to_ticks(q))
+    return out
+
+
+__all__ = [
+    "CALIBRATION_POSES",
+    "SDK_BAUD_RATES",
+    "ApplyResult",
+    "Difference",
+    "ScanResult",
+    "ServoOutcome",
+    "apply",
+    "calibration_pose",
+    "eeprom_differences",
+    "eeprom_settings",
+    "open_buses",
+    "presence_differences",
+    "ram_settings",
+    "read_present_ticks",
+    "scan",
+    "scan_baud_rates",
+    "torque_off",
+    "verify",
+    "zero_offsets",
+]
