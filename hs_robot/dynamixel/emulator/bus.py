@@ -60,7 +60,9 @@ class BusStats:
 
 @dataclass
 class _Reply:
-    servo: EmulatedServo
+    """Bytes one servo puts on the wire; ``servo`` None marks a fast-read slot nobody fills."""
+
+    servo: EmulatedServo | None
     data: bytes
 
 
@@ -189,8 +191,10 @@ class EmulatedBus:
             t = start
             corrupt_fast = False
             for r in replies:
+                if r.servo is None:
+                    break  # the chain of a fast read stops at a servo that does not answer
                 data = self._rate_faults(r, now)
-                if data is None:
+                if data is None or r.servo is None:
                     if fast:
                         break  # the chain of a fast read breaks at a missing servo
                     continue
@@ -255,10 +259,13 @@ class EmulatedBus:
         """The reply after the drop/crc faults: None when dropped."""
         elapsed = now - self._t0
         data = reply.data
+        if reply.servo is None:
+            return None
+        sid = reply.servo.id
         for f in self.faults:
             if f.kind not in ("drop", "crc") or elapsed < f.at_s:
                 continue
-            if not f.applies_to(self.name, reply.servo.id):
+            if not f.applies_to(self.name, sid):
                 continue
             if self._rng.random() >= (f.value or 0.0):
                 continue
@@ -327,9 +334,10 @@ class EmulatedBus:
         out: list[_Reply] = []
         for s in targets:
             reply_id = s.id  # an ID write answers from the old ID
+            level = s.status_return_level  # the level the instruction arrived under
             err = ErrorCode.DATA_LENGTH if len(p) < 3 else s.write(p[0] | p[1] << 8,
                                                                     bytes(p[2:]), now)
-            if pkt.id != BROADCAST_ID and s.status_return_level >= 2:
+            if pkt.id != BROADCAST_ID and level >= 2:
                 out.append(_Reply(s, build_status(reply_id, s.error_byte(err))))
         return out, False
 
@@ -414,21 +422,23 @@ class EmulatedBus:
                 err, data = s.read(address, length)
                 out += self._status(s, err, data, level=1)
             return out
-        segments: list[tuple[EmulatedServo, int, bytes]] = []
+        # One packet whose length covers every listed servo; each servo sends its slot after the
+        # previous one, so a servo that does not answer cuts the packet short there.
+        segments: list[tuple[EmulatedServo | None, int, int, bytes]] = []
         for s, address, length in items:
             if s is None or s.status_return_level < 1 or not s.supports_fast_read:
-                break  # the servos after a missing one wait for it in vain
+                segments.append((None, 0, 0, bytes(length)))
+                continue
             err, data = s.read(address, length)
             if err:
                 data = bytes(length)
-            segments.append((s, s.error_byte(err), data))
-        if not segments:
+            segments.append((s, s.error_byte(err), s.id, data))
+        if segments[0][0] is None:
             return []
-        whole = build_fast_status([(e, s.id, d) for s, e, d in segments])
-        # Split the packet into per-servo pieces so faults and timing apply per servo.
+        whole = build_fast_status([(e, i, d) for _s, e, i, d in segments])
         pieces: list[_Reply] = []
         pos = 8  # after FF FF FD 00 FE LEN_L LEN_H 55
-        for k, (s, _e, d) in enumerate(segments):
+        for k, (s, _e, _i, d) in enumerate(segments):
             seg_len = 2 + len(d) + 2
             start = 0 if k == 0 else pos
             end = pos + seg_len if k < len(segments) - 1 else len(whole)

@@ -1,0 +1,487 @@
+"""The emulator through the real dynamixel-sdk over real pseudo-terminals (no SDK mocks)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import dynamixel_sdk
+import dynamixel_sdk.port_handler as sdk_port_handler
+import pytest
+from dxl_fixtures import EmulatorFixture, dxl_emulator, dxl_emulator_factory  # noqa: F401
+
+from hs_robot.dynamixel.config import default_config_path
+from hs_robot.dynamixel.emulator import Emulator, parse_faults
+from hs_robot.dynamixel.protocol import ALERT_BIT, ErrorCode, HardwareError
+from hs_robot.dynamixel.tables import get_table
+from hs_robot.errors import ConfigError
+
+XL430 = get_table("XL430-W250")
+XL330 = get_table("XL330-M288")
+A = {name: XL430[name].address for name in XL430.registers}  # addresses by name (X-series)
+OK = dynamixel_sdk.COMM_SUCCESS
+TIMEOUT = dynamixel_sdk.COMM_RX_TIMEOUT
+Factory = Callable[..., EmulatorFixture]
+
+
+@pytest.fixture(autouse=True)
+def _sdk_latency_timer(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Generous SDK packet timeouts (its 16 ms default): these tests check behaviour, not rate."""
+    monkeypatch.setattr(sdk_port_handler, "LATENCY_TIMER", 16)
+
+
+class Bus:
+    """A dynamixel-sdk port + packet handler on one emulated bus."""
+
+    def __init__(self, path: str, baud: int = 1_000_000) -> None:
+        self.port = dynamixel_sdk.PortHandler(path)
+        assert self.port.openPort()
+        assert self.port.setBaudRate(baud)
+        self.ph = dynamixel_sdk.PacketHandler(2.0)
+
+    def close(self) -> None:
+        self.port.closePort()
+
+    def w1(self, sid: int, name: str, value: int) -> tuple[int, int]:
+        return self.ph.write1ByteTxRx(self.port, sid, A[name], value)
+
+    def w4(self, sid: int, name: str, value: int) -> tuple[int, int]:
+        return self.ph.write4ByteTxRx(self.port, sid, A[name],
+                                      value & 0xFFFFFFFF)
+
+    def r1(self, sid: int, name: str) -> tuple[int, int, int]:
+        return self.ph.read1ByteTxRx(self.port, sid, A[name])
+
+    def r2(self, sid: int, name: str) -> tuple[int, int, int]:
+        return self.ph.read2ByteTxRx(self.port, sid, A[name])
+
+    def r4(self, sid: int, name: str) -> tuple[int, int, int]:
+        return self.ph.read4ByteTxRx(self.port, sid, A[name])
+
+
+@pytest.fixture
+def left(dxl_emulator: EmulatorFixture) -> Iterator[Bus]:  # noqa: F811
+    bus = Bus(dxl_emulator.ports["left"])
+    yield bus
+    bus.close()
+
+
+def _until(pred: Callable[[], bool], limit_s: float = 5.0) -> bool:
+    """Poll ``pred`` until true or ``limit_s`` passes (a bound, not a timing assertion)."""
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+# -- discovery ---------------------------------------------------------------------------------
+
+
+def test_ping_finds_configured_servos(dxl_emulator: EmulatorFixture) -> None:  # noqa: F811
+    """Each bus answers pings from IDs 1-6 with the right model numbers and nothing else."""
+    for bus_name in ("left", "right"):
+        bus = Bus(dxl_emulator.ports[bus_name])
+        models = {}
+        for sid in range(1, 8):
+            model, res, err = bus.ph.ping(bus.port, sid)
+            if res == OK:
+                models[sid] = model
+                assert err == 0
+            else:
+                assert res == TIMEOUT
+        bus.close()
+        assert models == {1: 1060, 2: 1060, 3: 1200, 4: 1200, 5: 1200, 6: 1200}
+
+
+def test_broadcast_ping_lists_every_servo(left: Bus) -> None:
+    """A broadcast ping returns every servo with model and firmware version."""
+    found, res = left.ph.broadcastPing(left.port)
+    assert res == OK
+    assert {sid: m for sid, (m, _fw) in found.items()} == {1: 1060, 2: 1060, 3: 1200, 4: 1200,
+                                                           5: 1200, 6: 1200}
+    assert found[1][1] == XL430.firmware_version and found[3][1] == XL330.firmware_version
+
+
+def test_wrong_baud_rate_hears_nothing(dxl_emulator: EmulatorFixture) -> None:  # noqa: F811
+    """At 57600 bit/s the 1 Mbps servos do not answer (as on a real line)."""
+    bus = Bus(dxl_emulator.ports["left"], baud=57600)
+    assert bus.ph.ping(bus.port, 1)[1] == TIMEOUT
+    bus.close()
+
+
+# -- read, write and the servo's rules ---------------------------------------------------------
+
+
+def test_goal_moves_present_position(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """With torque on, present position moves to the goal and the emulator state agrees."""
+    start, res, _ = left.r4(1, "present_position")
+    assert res == OK and start == dxl_emulator.servo("left", 1).present_position
+    assert left.w1(1, "torque_enable", 1) == (OK, 0)
+    target = start + 300
+    assert left.w4(1, "goal_position", target) == (OK, 0)
+    assert _until(lambda: left.r4(1, "present_position")[0] == target)
+    servo = dxl_emulator.servo("left", 1)
+    assert servo.torque_enabled and servo.goal_position == target
+    assert left.r1(1, "moving")[0] == 0
+
+
+def test_torque_off_does_not_move(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """A goal written with torque off leaves the horn where it is (no stale-goal motion)."""
+    start = left.r4(2, "present_position")[0]
+    assert left.w4(2, "goal_position", start - 200) == (OK, 0)
+    time.sleep(0.05)
+    assert left.r4(2, "present_position")[0] == start
+
+
+def test_profile_velocity_bounds_the_motion(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """Between two reads the horn travels no further than profile velocity allows."""
+    left.w4(3, "profile_velocity", 20)  # 20 x 0.229 rev/min = 312.6 ticks/s
+    left.w1(3, "torque_enable", 1)
+    p0 = left.r4(3, "present_position")[0]
+    t0 = time.monotonic()
+    left.w4(3, "goal_position", p0 - 1000)
+    time.sleep(0.2)
+    p1 = left.r4(3, "present_position")[0]
+    elapsed = time.monotonic() - t0
+    v_max = 20 * 0.229 * 4096 / 60.0
+    assert p1 < p0
+    assert p0 - p1 <= v_max * elapsed + 2
+    vel = left.r4(3, "present_velocity")[0]
+    assert XL330["present_velocity"].decode(vel) == -20
+
+
+def test_eeprom_is_locked_while_torque_is_on(left: Bus) -> None:
+    """An EEPROM write with torque on gets an access error and changes nothing."""
+    assert left.w1(4, "return_delay_time", 7) == (OK, 0)
+    assert left.w1(4, "torque_enable", 1) == (OK, 0)
+    assert left.w1(4, "return_delay_time", 9) == (OK, ErrorCode.ACCESS)
+    assert left.r1(4, "return_delay_time")[0] == 7
+    assert left.w1(4, "torque_enable", 0) == (OK, 0)
+    assert left.w1(4, "return_delay_time", 0) == (OK, 0)
+
+
+def test_range_length_and_access_errors(left: Bus) -> None:
+    """Out-of-range values, partial registers and read-only registers are refused."""
+    assert left.w4(5, "goal_position", 5000) == (OK, ErrorCode.DATA_RANGE)  # beyond max limit
+    assert left.w1(5, "operating_mode", 2) == (OK, ErrorCode.DATA_RANGE)  # no mode 2
+    assert left.w1(1, "operating_mode", 5) == (OK, ErrorCode.DATA_RANGE)  # XL430: no current
+    res, err = left.ph.write2ByteTxRx(left.port, 5, A["goal_position"], 100)
+    assert (res, err) == (OK, ErrorCode.DATA_LENGTH)
+    assert left.w4(5, "present_position", 100) == (OK, ErrorCode.ACCESS)
+    assert left.w1(5, "status_return_level", 3) == (OK, ErrorCode.DATA_RANGE)
+
+
+def test_status_return_level(left: Bus) -> None:
+    """Level 1 answers pings and reads but not writes; level 0 answers pings only."""
+    assert left.w1(2, "status_return_level", 1) == (OK, 0)
+    assert left.w1(2, "led", 1)[0] == TIMEOUT
+    assert left.r1(2, "led") == (1, OK, 0)
+    assert left.ph.write1ByteTxOnly(left.port, 2, A["status_return_level"], 0) == OK
+    time.sleep(0.01)
+    assert left.r1(2, "led")[1] == TIMEOUT
+    assert left.ph.ping(left.port, 2)[1] == OK
+
+
+def test_return_delay_and_ids_are_config_values(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """Servos start with the config's EEPROM (RDT 0, limits, modes, gripper current limit)."""
+    cfg = dxl_emulator.config.arms["left"]
+    for s in cfg.servos:
+        assert left.r1(s.id, "return_delay_time")[0] == 0
+        assert left.r4(s.id, "min_position_limit")[0] == s.min_position_ticks
+        assert left.r4(s.id, "max_position_limit")[0] == s.max_position_ticks
+        assert left.r1(s.id, "operating_mode")[0] == s.mode_value
+    current_limit = XL330["current_limit"].address
+    assert left.ph.read2ByteTxRx(left.port, 6, current_limit)[0] == 300
+
+
+def test_factory_settings_option(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """apply_config=False starts with factory EEPROM apart from ID and baud rate."""
+    emu = dxl_emulator_factory(apply_config=False)
+    bus = Bus(emu.ports["left"])
+    assert bus.r1(3, "return_delay_time")[0] == 250
+    assert bus.r4(3, "max_position_limit")[0] == 4095
+    bus.close()
+
+
+def test_reg_write_and_action(left: Bus) -> None:
+    """A registered write takes effect only on Action."""
+    left.ph.regWriteTxRx(left.port, 3, A["led"], 1, [1])
+    assert left.r1(3, "registered_instruction")[0] == 1
+    assert left.r1(3, "led")[0] == 0
+    left.ph.action(left.port, dynamixel_sdk.BROADCAST_ID)
+    time.sleep(0.01)
+    assert left.r1(3, "led")[0] == 1
+    assert left.r1(3, "registered_instruction")[0] == 0
+
+
+def test_reboot_and_factory_reset(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """Reboot restores RAM defaults; factory reset (all but ID and baud) restores EEPROM."""
+    left.w1(4, "led", 1)
+    left.w1(4, "torque_enable", 1)
+    assert left.ph.reboot(left.port, 4) == (OK, 0)
+    assert left.r1(4, "torque_enable")[0] == 0 and left.r1(4, "led")[0] == 0
+    assert left.ph.factoryReset(left.port, 4, 0x02) == (OK, 0)
+    assert left.r1(4, "return_delay_time")[0] == 250
+    assert left.r4(4, "max_position_limit")[0] == 4095
+    assert left.ph.ping(left.port, 4)[1] == OK  # ID and baud kept
+
+
+# -- group instructions ------------------------------------------------------------------------
+
+
+def _sync_read(bus: Bus, ids: list[int], fast: bool) -> dict[int, int] | None:
+    g = dynamixel_sdk.GroupSyncRead(bus.port, bus.ph, A["present_position"], 4)
+    for i in ids:
+        g.addParam(i)
+    res = g.fastSyncRead() if fast else g.txRxPacket()
+    if res != OK:
+        return None
+    assert all(g.isAvailable(i, A["present_position"], 4) for i in ids)
+    return {i: g.getData(i, A["present_position"], 4) for i in ids}
+
+
+def test_sync_write_then_sync_and_fast_sync_read(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """Sync write moves all six servos; sync read and fast sync read report the same ticks."""
+    ids = [1, 2, 3, 4, 5, 6]
+    truth = {i: dxl_emulator.servo("left", i).present_position for i in ids}
+    assert _sync_read(left, ids, fast=False) == truth
+    assert _sync_read(left, ids, fast=True) == truth
+    torque = dynamixel_sdk.GroupSyncWrite(left.port, left.ph, A["torque_enable"], 1)
+    goals = dynamixel_sdk.GroupSyncWrite(left.port, left.ph, A["goal_position"], 4)
+    targets = {i: truth[i] + (20 if i % 2 else -20) for i in ids}
+    for i in ids:
+        torque.addParam(i, [1])
+        goals.addParam(i, targets[i].to_bytes(4, "little"))
+    assert torque.txPacket() == OK
+    assert goals.txPacket() == OK
+    assert _until(lambda: _sync_read(left, ids, fast=True) == targets)
+    assert {i: dxl_emulator.servo("left", i).goal_position for i in ids} == targets
+
+
+def test_bulk_read_and_write(left: Bus) -> None:
+    """Bulk write sets different registers per servo; bulk read and fast bulk read get them."""
+    w = dynamixel_sdk.GroupBulkWrite(left.port, left.ph)
+    w.addParam(1, A["led"], 1, [1])
+    w.addParam(3, A["profile_velocity"], 4, list((77).to_bytes(4, "little")))
+    assert w.txPacket() == OK
+    for fast in (False, True):
+        r = dynamixel_sdk.GroupBulkRead(left.port, left.ph)
+        r.addParam(1, A["led"], 1)
+        r.addParam(3, A["profile_velocity"], 4)
+        assert (r.fastBulkRead() if fast else r.txRxPacket()) == OK
+        assert r.getData(1, A["led"], 1) == 1
+        assert r.getData(3, A["profile_velocity"], 4) == 77
+
+
+def test_sync_read_with_missing_id_fails(left: Bus) -> None:
+    """A sync read listing an ID nobody has fails as a whole (never a silent zero)."""
+    assert _sync_read(left, [1, 2, 9], fast=False) is None
+    assert _sync_read(left, [1, 9, 2], fast=True) is None
+
+
+# -- bus watchdog ------------------------------------------------------------------------------
+
+
+def test_bus_watchdog_expiry_and_clear(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """After silence longer than the watchdog the servo stops, reads 0xFF and refuses goals."""
+    p0 = left.r4(2, "present_position")[0]
+    left.w1(2, "torque_enable", 1)
+    assert left.w1(2, "bus_watchdog", 2) == (OK, 0)  # 40 ms
+    time.sleep(0.15)
+    assert dxl_emulator.servo("left", 2).is_watchdog_expired
+    assert left.r1(2, "bus_watchdog")[0] == 0xFF
+    assert left.w4(2, "goal_position", p0 + 100) == (OK, ErrorCode.DATA_RANGE)
+    assert left.w1(2, "bus_watchdog", 5) == (OK, ErrorCode.DATA_RANGE)
+    assert left.w1(2, "bus_watchdog", 0) == (OK, 0)
+    assert left.w4(2, "goal_position", p0 + 100) == (OK, 0)
+    assert left.r1(2, "torque_enable")[0] == 1
+
+
+def test_watchdog_stops_motion_mid_move(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """A servo moving slowly toward a far goal stops short of it when the host goes quiet."""
+    left.w4(5, "profile_velocity", 10)
+    left.w1(5, "torque_enable", 1)
+    p0 = left.r4(5, "present_position")[0]
+    left.w1(5, "bus_watchdog", 1)
+    left.w4(5, "goal_position", p0 + 1500)
+    time.sleep(0.3)
+    servo = dxl_emulator.servo("left", 5)
+    assert servo.is_watchdog_expired
+    stopped = servo.present_position
+    time.sleep(0.05)
+    assert servo.present_position == stopped
+    assert p0 < stopped < p0 + 1500
+    assert servo.goal_position == stopped
+
+
+def test_watchdog_inactive_with_torque_off(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """With torque off the watchdog does not expire."""
+    left.w1(6, "bus_watchdog", 1)
+    time.sleep(0.1)
+    assert not dxl_emulator.servo("left", 6).is_watchdog_expired
+    assert left.r1(6, "bus_watchdog")[0] == 1
+
+
+# -- faults ------------------------------------------------------------------------------------
+
+
+def test_fault_spec_parsing() -> None:
+    """A SPEC parses into faults; each bad item is named in the error."""
+    f = parse_faults("left:3:silent@2.0, left:*:drop=0.05,right:2:overload@3,right:*:crc=0.01")
+    assert [(x.bus, x.servo_id, x.kind, x.value, x.at_s) for x in f] == [
+        ("left", 3, "silent", None, 2.0), ("left", None, "drop", 0.05, 0.0),
+        ("right", 2, "overload", None, 3.0), ("right", None, "crc", 0.01, 0.0)]
+    for bad in ("left:3", "left:x:drop=0.1", "left:3:drop", "left:3:drop=2", "left:3:melt@1",
+                "left:3:silent", "left:3:silent=1@2", "left:3:crc=0.1@-1", "left:300:drop=0.1"):
+        with pytest.raises(ConfigError) as info:
+            parse_faults(f"right:1:drop=0.1,{bad}")
+        assert bad in str(info.value)
+    with pytest.raises(ConfigError, match="middle"):
+        Emulator(faults="middle:1:drop=0.1")
+    with pytest.raises(ConfigError, match="no servo ID 9"):
+        Emulator(faults="left:9:drop=0.1")
+
+
+def test_drop_fault_loses_replies(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """drop=1 on one servo: its reads time out while its neighbours still answer."""
+    emu = dxl_emulator_factory(faults="left:3:drop=1.0")
+    bus = Bus(emu.ports["left"])
+    assert bus.r4(3, "present_position")[1] == TIMEOUT
+    assert bus.r4(2, "present_position")[1] == OK
+    assert _sync_read(bus, [1, 2, 3], fast=False) is None
+    assert emu.emulator.stats()["left"].dropped >= 2
+    bus.close()
+
+
+def test_drop_fault_is_reproducible_with_a_seed(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """The same seed drops the same replies of the same request sequence."""
+    patterns = []
+    for _ in range(2):
+        emu = dxl_emulator_factory(faults="right:*:drop=0.5", seed=7)
+        bus = Bus(emu.ports["right"])
+        patterns.append([bus.ph.ping(bus.port, 1)[1] == OK for _ in range(12)])
+        bus.close()
+        emu.emulator.stop()
+    assert patterns[0] == patterns[1]
+    assert any(patterns[0]) and not all(patterns[0])
+
+
+def test_crc_fault_corrupts_replies(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """crc=1 makes every reply of that servo fail the SDK's CRC check."""
+    emu = dxl_emulator_factory(faults="right:*:crc=1.0")
+    bus = Bus(emu.ports["right"])
+    assert bus.ph.ping(bus.port, 1)[1] == dynamixel_sdk.COMM_RX_CORRUPT
+    g = dynamixel_sdk.GroupSyncRead(bus.port, bus.ph, A["present_position"], 4)
+    g.addParam(1)
+    g.addParam(2)
+    assert g.fastSyncRead() != OK
+    bus.close()
+
+
+def test_silent_fault(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """A servo gone silent stops answering; the rest of the bus carries on."""
+    emu = dxl_emulator_factory(faults="left:3:silent@0")
+    bus = Bus(emu.ports["left"])
+    assert bus.ph.ping(bus.port, 3)[1] == TIMEOUT
+    assert bus.ph.ping(bus.port, 4)[1] == OK
+    assert emu.servo("left", 3).silent
+    bus.close()
+
+
+def test_silent_fault_at_a_later_time(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """silent@T leaves the servo answering before T."""
+    emu = dxl_emulator_factory(faults="left:6:silent@30")
+    bus = Bus(emu.ports["left"])
+    assert bus.ph.ping(bus.port, 6)[1] == OK
+    assert not emu.servo("left", 6).silent
+    bus.close()
+
+
+def test_overload_fault(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """Overload sets the hardware error and alert bits, drops torque, and locks it until reboot."""
+    emu = dxl_emulator_factory(faults="right:2:overload@0")
+    bus = Bus(emu.ports["right"])
+    _model, res, err = bus.ph.ping(bus.port, 2)
+    assert res == OK and err & ALERT_BIT
+    assert bus.r1(2, "hardware_error_status")[0] == HardwareError.OVERLOAD
+    assert bus.r1(2, "torque_enable")[0] == 0
+    res, err = bus.w1(2, "torque_enable", 1)
+    assert err == ErrorCode.RESULT_FAIL | ALERT_BIT
+    assert not emu.servo("right", 2).torque_enabled
+    assert bus.ph.reboot(bus.port, 2)[0] == OK
+    assert bus.r1(2, "hardware_error_status") == (0, OK, 0)
+    assert bus.w1(2, "torque_enable", 1) == (OK, 0)
+    assert bus.ph.ping(bus.port, 1)[2] == 0  # the neighbour never had an alert
+    bus.close()
+
+
+def test_overload_on_a_moving_servo_stops_it(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """Torque goes off when the overload strikes, so the servo stops moving."""
+    emu = dxl_emulator_factory(faults="left:4:overload@0.3")
+    bus = Bus(emu.ports["left"])
+    bus.w4(4, "profile_velocity", 10)
+    bus.w1(4, "torque_enable", 1)
+    p0 = bus.r4(4, "present_position")[0]
+    bus.w4(4, "goal_position", p0 + 1500)
+    assert _until(lambda: emu.servo("left", 4).hardware_error != 0)
+    servo = emu.servo("left", 4)
+    stopped = servo.present_position
+    time.sleep(0.05)
+    assert servo.present_position == stopped < p0 + 1500
+    assert not servo.torque_enabled
+    bus.close()
+
+
+# -- ports file and CLI ------------------------------------------------------------------------
+
+
+def test_ports_file_is_written(dxl_emulator: EmulatorFixture) -> None:  # noqa: F811
+    """The ports file holds {bus: pty path} and the paths are real terminals."""
+    data = json.loads(dxl_emulator.ports_file.read_text())
+    assert data == dxl_emulator.ports
+    assert set(data) == {"left", "right"}
+    assert all(os.isatty(os.open(p, os.O_RDWR | os.O_NOCTTY)) for p in data.values())
+
+
+def test_shared_bus_config_emulates_twelve_servos(dxl_emulator_factory: Factory) -> None:  # noqa: F811
+    """The shared-bus config is one pty with IDs 1-6 and 11-16."""
+    emu = dxl_emulator_factory(config=default_config_path().with_name(
+        "koch_v1_1_shared_bus.toml"))
+    assert list(emu.ports) == ["shared"]
+    bus = Bus(emu.ports["shared"])
+    ids = [*range(1, 7), *range(11, 17)]
+    got = _sync_read(bus, ids, fast=True)
+    assert got is not None and set(got) == set(ids)
+    bus.close()
+
+
+def test_cli_starts_writes_ports_and_stops_on_sigterm(tmp_path: Path) -> None:
+    """`hs-robot emulate` writes the ports file, answers pings, and exits 0 on SIGTERM."""
+    ports_file = tmp_path / "ports.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from hs_robot.cli import main; sys.exit(main())",
+         "emulate", "--ports-file", str(ports_file)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _until(ports_file.exists, limit_s=30.0), proc.stderr.read() if proc.stderr else ""
+        ports = json.loads(ports_file.read_text())
+        bus = Bus(ports["right"])
+        assert bus.ph.ping(bus.port, 5)[:2] == (1200, OK)
+        bus.close()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert ports["left"] in out and ports["right"] in out
+    assert not ports_file.exists()  # removed on exit: no stale ports left behind
