@@ -83,6 +83,14 @@ def _apply(r: Mat3, v: Vec3) -> Vec3:
     )
 
 
+def _axis_kind(axis: Vec3) -> tuple[int, float]:
+    """(1, 2 or 3, sign) if ``axis`` is +-x, +-y or +-z exactly, else (0, 1.0)."""
+    for i in range(3):
+        if abs(axis[i]) == 1.0 and all(axis[j] == 0.0 for j in range(3) if j != i):
+            return i + 1, axis[i]
+    return 0, 1.0
+
+
 class ArmModel:
     """Kinematics of one mounted, scaled arm.
 
@@ -96,6 +104,8 @@ class ArmModel:
             (j.origin[0] * s, j.origin[1] * s, j.origin[2] * s) for j in description.joints
         ]
         self._axes: list[Vec3] = [j.axis for j in description.joints]
+        # (origin, axis, kind, sign) per joint for chain(): kind 1/2/3 = axis along x/y/z.
+        self._chain_spec = [(o, a, *_axis_kind(a)) for o, a in zip(self._origins, self._axes)]
         h = description.hand
         self._anchor: Vec3 = (h.grip_anchor[0] * s, h.grip_anchor[1] * s, h.grip_anchor[2] * s)
         yaw = description.mounting.yaw
@@ -151,21 +161,49 @@ class ArmModel:
 
     # --- hot path -------------------------------------------------------------------------
     def chain(self, q: Sequence[float] | FloatArray) -> Chain:
-        """Forward kinematics in plain floats (world frame)."""
-        r = self._base_rot
+        """Forward kinematics in plain floats (world frame).
+
+        The running rotation is kept in nine locals, and joints about a coordinate axis (all of
+        the default arm's) update only the two columns they mix: about half the cost of the
+        general product, which matters in the controllers' inner loops.
+        """
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = self._base_rot
         px, py, pz = self._base_pos
         positions: list[Vec3] = []
         axes: list[Vec3] = []
-        for origin, axis, angle in zip(self._origins, self._axes, q):
-            o = _apply(r, origin)
-            px += o[0]
-            py += o[1]
-            pz += o[2]
+        for ((ox, oy, oz), (x, y, z), kind, sg), angle in zip(self._chain_spec, q):
+            px += r0 * ox + r1 * oy + r2 * oz
+            py += r3 * ox + r4 * oy + r5 * oz
+            pz += r6 * ox + r7 * oy + r8 * oz
             positions.append((px, py, pz))
-            axes.append(_apply(r, axis))
-            r = _mul(r, _rot(axis, float(angle)))
-        a = _apply(r, self._anchor)
-        return Chain(positions, axes, r, (px + a[0], py + a[1], pz + a[2]))
+            c = math.cos(angle)
+            if kind == 1:  # R = Rx(sg * angle): columns 1 and 2 mix
+                axes.append((sg * r0, sg * r3, sg * r6))
+                s = sg * math.sin(angle)
+                r1, r2 = r1 * c + r2 * s, r2 * c - r1 * s
+                r4, r5 = r4 * c + r5 * s, r5 * c - r4 * s
+                r7, r8 = r7 * c + r8 * s, r8 * c - r7 * s
+            elif kind == 2:  # Ry: columns 0 and 2
+                axes.append((sg * r1, sg * r4, sg * r7))
+                s = sg * math.sin(angle)
+                r0, r2 = r0 * c - r2 * s, r0 * s + r2 * c
+                r3, r5 = r3 * c - r5 * s, r3 * s + r5 * c
+                r6, r8 = r6 * c - r8 * s, r6 * s + r8 * c
+            elif kind == 3:  # Rz: columns 0 and 1
+                axes.append((sg * r2, sg * r5, sg * r8))
+                s = sg * math.sin(angle)
+                r0, r1 = r0 * c + r1 * s, r1 * c - r0 * s
+                r3, r4 = r3 * c + r4 * s, r4 * c - r3 * s
+                r6, r7 = r6 * c + r7 * s, r7 * c - r6 * s
+            else:
+                axes.append((r0 * x + r1 * y + r2 * z, r3 * x + r4 * y + r5 * z,
+                             r6 * x + r7 * y + r8 * z))
+                r0, r1, r2, r3, r4, r5, r6, r7, r8 = _mul(
+                    (r0, r1, r2, r3, r4, r5, r6, r7, r8), _rot((x, y, z), float(angle)))
+        ax, ay, az = self._anchor
+        hand = (px + r0 * ax + r1 * ay + r2 * az, py + r3 * ax + r4 * ay + r5 * az,
+                pz + r6 * ax + r7 * ay + r8 * az)
+        return Chain(positions, axes, (r0, r1, r2, r3, r4, r5, r6, r7, r8), hand)
 
     def hand_rotation_axes(self, rotation: Mat3) -> tuple[Vec3, Vec3]:
         """World palm normal and finger direction for a last-frame rotation."""

@@ -1,0 +1,509 @@
+"""Shared machinery of the joint-angle controllers.
+
+Every controller step has the same frame around its own solver:
+
+1. :func:`begin` validates the target (through :meth:`HandTarget.of`, so a non-finite target
+   raises ``ValueError`` before anything else happens), the joint angles and ``dt``, and computes
+   this frame's *feasible box*: the joint limits intersected with ``max_speed * dt`` around the
+   input angles. Solvers keep their iterates inside it, so what they converge to is what the arm
+   can actually do in one frame.
+2. The solver iterates in plain floats (numpy's per-call overhead dominates on 3-vectors).
+3. :func:`finish` passes the result through :func:`hs_robot.safety.limit_command` (the one shared
+   clamp) and judges reachability.
+
+Also here: float vector helpers, the coordinate-wise sweep shared by CCD and the fuzzy
+controller (whose angular error is the CCD angle), the joint-space predictor that warm-starts
+the IK solvers, and the task-priority helpers of the orientation paths.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields, replace
+from typing import Any, NamedTuple, TypeVar
+
+import numpy as np
+import numpy.typing as npt
+
+from hs_robot.arm import ArmModel, Chain
+from hs_robot.config import check_float
+from hs_robot.controllers.base import HandTarget, StepResult
+from hs_robot.errors import ConfigError
+from hs_robot.safety import limit_command
+
+FloatArray = npt.NDArray[np.float64]
+Vec3 = tuple[float, float, float]
+
+#: Below this |J^T e| / (|e| * reach) the hand is at a local minimum of the distance to the target
+#: (stretched out, or pressed against joint limits): no joint can bring it closer.
+STALL_RATIO = 1e-3
+
+
+# --- configuration -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SolverConfig:
+    """Parameters every controller shares.
+
+    Attributes:
+        tolerance_m: the solver stops iterating within a frame once the hand is this close to the
+            target [m].
+        reach_tolerance_m: a hand farther than this from the target, with no joint able to bring
+            it closer, marks the target unreachable [m].
+    """
+
+    tolerance_m: float = 1e-5
+    reach_tolerance_m: float = 1e-3
+
+    def __post_init__(self) -> None:
+        src = f"{type(self).__name__}"
+        check_float(self.tolerance_m, src, "tolerance_m", lo=0.0, hi=0.1, lo_open=True)
+        check_float(self.reach_tolerance_m, src, "reach_tolerance_m", lo=0.0, hi=1.0,
+                    lo_open=True)
+
+
+def check_int(value: object, source: str, field: str, lo: int, hi: int) -> int:
+    """An integer in [lo, hi], or ConfigError naming the field and range."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(source, field, f"must be an integer in [{lo}, {hi}], got {value!r}")
+    if not lo <= value <= hi:
+        raise ConfigError(source, field, f"must be in [{lo}, {hi}], got {value}")
+    return value
+
+
+C = TypeVar("C", bound=SolverConfig)
+
+
+def build_config(cls: type[C], config: C | None, params: Mapping[str, Any], source: str) -> C:
+    """``config`` (or the defaults) with ``params`` overriding fields; unknown names rejected."""
+    base = cls() if config is None else config
+    known = {f.name for f in fields(cls)}
+    for key in params:
+        if key not in known:
+            raise ConfigError(source, key, f"unknown parameter; valid: {', '.join(sorted(known))}")
+    return replace(base, **params) if params else base
+
+
+# --- float vector helpers ----------------------------------------------------------------------
+def cross(a: Vec3, b: Vec3) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def rotate(v: Vec3, w: Vec3, c: float, s: float) -> Vec3:
+    """``v`` rotated about the unit axis ``w`` by the angle with cosine ``c`` and sine ``s``."""
+    k = (w[0] * v[0] + w[1] * v[1] + w[2] * v[2]) * (1.0 - c)
+    return (
+        v[0] * c + (w[1] * v[2] - w[2] * v[1]) * s + w[0] * k,
+        v[1] * c + (w[2] * v[0] - w[0] * v[2]) * s + w[1] * k,
+        v[2] * c + (w[0] * v[1] - w[1] * v[0]) * s + w[2] * k,
+    )
+
+
+# --- the frame around every solver ---------------------------------------------------------------
+class Frame(NamedTuple):
+    """One prepared controller step.
+
+    Attributes:
+        target: the validated target.
+        position: target position [m].
+        normal, finger: desired palm normal / finger direction (unit), or None.
+        q_in: (n,) the input joint angles [rad], as given.
+        q: start iterate [rad], the input brought inside the limits (list of n floats).
+        lo, hi: this frame's feasible box [rad]: limits intersected with max_speed * dt.
+        dt: frame period [s].
+    """
+
+    target: HandTarget
+    position: Vec3
+    normal: Vec3 | None
+    finger: Vec3 | None
+    q_in: FloatArray
+    q: list[float]
+    lo: list[float]
+    hi: list[float]
+    dt: float
+
+
+def _vec(v: FloatArray | None) -> Vec3 | None:
+    if v is None:
+        return None
+    x, y, z = v.tolist()
+    return (x, y, z)
+
+
+def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike,
+          dt: float) -> Frame:
+    """Validate one step's inputs and compute its feasible box.
+
+    Raises:
+        ValueError: a non-finite or malformed target, joint vector or ``dt``. Nothing has been
+            changed when it is raised: callers change their state only after this returns.
+    """
+    tgt = HandTarget.of(target)
+    q_in = np.asarray(q, dtype=np.float64)
+    if q_in.shape != (arm.n,):
+        raise ValueError(f"joint angles must have shape ({arm.n},), got {q_in.shape}")
+    ql: list[float] = q_in.tolist()
+    if not all(map(math.isfinite, ql)):
+        raise ValueError(f"joint angles must be finite, got {ql}")
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"frame period dt must be a number, got {dt!r}") from None
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"frame period dt must be finite and > 0 s, got {dt!r}")
+    lo_l, hi_l, spd = _limits(arm)
+    start: list[float] = []
+    lo: list[float] = []
+    hi: list[float] = []
+    # The same arithmetic as limit_command, so its final clamp of an in-box iterate is a no-op.
+    for x, a, b, v in zip(ql, lo_l, hi_l, spd):
+        base = a if x < a else b if x > b else x
+        step = v * dt
+        start.append(base)
+        y = base - step
+        lo.append(a if y < a else b if y > b else y)
+        y = base + step
+        hi.append(a if y < a else b if y > b else y)
+    px, py, pz = tgt.position.tolist()
+    return Frame(tgt, (px, py, pz), _vec(tgt.normal), _vec(tgt.finger), q_in, start, lo, hi,
+                 dt)
+
+
+_LIMIT_CACHE: dict[int, tuple[list[float], list[float], list[float], ArmModel]] = {}
+
+
+def _limits(arm: ArmModel) -> tuple[list[float], list[float], list[float]]:
+    """The arm's limits and speeds as float lists (cached per arm object)."""
+    hit = _LIMIT_CACHE.get(id(arm))
+    if hit is None or hit[3] is not arm:
+        hit = (arm.limits[:, 0].tolist(), arm.limits[:, 1].tolist(), arm.max_speed.tolist(), arm)
+        _LIMIT_CACHE[id(arm)] = hit
+    return hit[0], hit[1], hit[2]
+
+
+_ORDER_CACHE: dict[tuple[int, bool], tuple[tuple[int, ...], ArmModel]] = {}
+
+
+def joint_order(arm: ArmModel, oriented: bool) -> tuple[int, ...]:
+    """Joint indices from the hand back to the base, for coordinate-wise solvers.
+
+    Without an orientation task the last joint is left out when the grip anchor lies on its axis
+    (a roll about the forearm): it can never move the hand.
+    """
+    key = (id(arm), oriented)
+    hit = _ORDER_CACHE.get(key)
+    if hit is None or hit[1] is not arm:
+        order = list(range(arm.n - 1, -1, -1))
+        if not oriented:
+            d = arm.description
+            anchor = d.hand.grip_anchor
+            if math.sqrt(dot(cross(anchor, d.joints[-1].axis), cross(anchor, d.joints[-1].axis))
+                         ) <= 1e-12 * max(1.0, math.sqrt(dot(anchor, anchor))):
+                order.pop(0)
+        hit = (tuple(order), arm)
+        _ORDER_CACHE[key] = hit
+    return hit[0]
+
+
+def wrist_joints(arm: ArmModel) -> frozenset[int]:
+    """Indices of the joints after the elbow (they carry the hand orientation)."""
+    elbow = arm.joint_names.index(arm.description.elbow_joint)
+    return frozenset(range(elbow + 1, arm.n))
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
+           reach_tolerance_m: float, *, chain: Chain | None = None,
+           hand: Vec3 | None = None) -> StepResult:
+    """Apply the shared safety clamp to the solver's result and judge reachability.
+
+    Args:
+        q: the solver's final iterate [rad] (inside the frame's box).
+        chain: forward kinematics at ``q`` if the solver has it, else None.
+        hand: the hand position at ``q`` if the solver knows it exactly (without a chain).
+    """
+    out = limit_command(q, frame.q_in, arm.limits, arm.max_speed, frame.dt).q
+    out.setflags(write=False)
+    qo: list[float] = out.tolist()
+    if qo != list(q):
+        # Only round-off can get here (iterates stay in the box); recompute to stay exact.
+        chain = arm.chain(qo)
+    if chain is not None:
+        hand = chain.hand
+    elif hand is None:
+        chain = arm.chain(qo)
+        hand = chain.hand
+    t = frame.position
+    ex, ey, ez = t[0] - hand[0], t[1] - hand[1], t[2] - hand[2]
+    err = math.sqrt(ex * ex + ey * ey + ez * ez)
+    reachable = True
+    if err > reach_tolerance_m:
+        shoulder = _fixed_shoulder(arm)
+        if shoulder is not None and math.dist(shoulder, t) > arm.reach:
+            reachable = False
+        elif at_rest(frame, qo):
+            if chain is None:
+                chain = arm.chain(qo)
+            reachable = not stalled(arm, chain, qo, (ex, ey, ez), err)
+    return StepResult(out, reachable, iterations, err)
+
+
+#: A solver whose joints all moved less than this fraction of their per-frame speed limit has come
+#: to rest; only then is a remaining error judged (a moving arm is still getting closer).
+REST_FRACTION = 0.01
+
+
+def at_rest(frame: Frame, q: Sequence[float]) -> bool:
+    """True if no joint moved more than REST_FRACTION of its speed limit this frame."""
+    for x, x0, a, b in zip(q, frame.q, frame.lo, frame.hi):
+        if abs(x - x0) > REST_FRACTION * 0.5 * (b - a):
+            return False
+    return True
+
+
+_SHOULDER_CACHE: dict[int, tuple[Vec3 | None, ArmModel]] = {}
+
+
+def _fixed_shoulder(arm: ArmModel) -> Vec3 | None:
+    """The shoulder point if no joint angle moves it (it sits on the first joint's axis)."""
+    hit = _SHOULDER_CACHE.get(id(arm))
+    if hit is None or hit[1] is not arm:
+        fixed = None
+        if arm.n > 1:
+            d = arm.description
+            o = d.joints[1].origin
+            if math.sqrt(dot(cross(o, d.joints[0].axis), cross(o, d.joints[0].axis))) < 1e-12:
+                p = arm.chain([0.0] * arm.n).positions[1]
+                fixed = (p[0], p[1], p[2])
+        hit = (fixed, arm)
+        _SHOULDER_CACHE[id(arm)] = hit
+    return hit[0]
+
+
+def stalled(arm: ArmModel, chain: Chain, q: Sequence[float], e: Vec3, err: float) -> bool:
+    """True if no joint, within its limits, can bring the hand closer to the target.
+
+    The target is then either outside the reach sphere or behind the joint limits: the hand sits
+    at a local minimum of the distance (the gradient J^T e, with joints pushing against a limit
+    removed, vanishes).
+    """
+    shoulder = chain.positions[1] if len(chain.positions) > 1 else chain.positions[0]
+    t = (chain.hand[0] + e[0], chain.hand[1] + e[1], chain.hand[2] + e[2])
+    if math.dist(shoulder, t) > arm.reach:
+        return True
+    lo_l, hi_l, _ = _limits(arm)
+    h = chain.hand
+    g2 = 0.0
+    for p, w, x, a, b in zip(chain.positions, chain.axes, q, lo_l, hi_l):
+        gi = dot(cross(w, (h[0] - p[0], h[1] - p[1], h[2] - p[2])), e)
+        if (gi > 0.0 and x >= b - 1e-9) or (gi < 0.0 and x <= a + 1e-9):
+            continue
+        g2 += gi * gi
+    return math.sqrt(g2) < STALL_RATIO * err * arm.reach
+
+
+# --- warm start ----------------------------------------------------------------------------------
+class Predictor:
+    """Joint-space predictor that warm-starts an iterative solver when the target moves.
+
+    Between frames of a smoothly moving target the last joint increment is the best guess of the
+    next one (a first-order predictor; the solver then corrects from there). It only fires when
+    the target moved and the frame period is unchanged, so static targets and planning loops
+    (large dt, constant target) run the plain solver.
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous frame."""
+        self._q: list[float] | None = None
+        self._target: Vec3 | None = None
+        self._dt = 0.0
+
+    def guess(self, frame: Frame) -> list[float]:
+        """Start iterate for this frame (inside the frame's box)."""
+        q = frame.q
+        prev = self._q
+        if (prev is None or self._target == frame.position
+                or abs(frame.dt - self._dt) > 1e-6 * self._dt):
+            return list(q)
+        return [clamp(2.0 * x - p, a, b) for x, p, a, b in zip(q, prev, frame.lo, frame.hi)]
+
+    def update(self, frame: Frame) -> None:
+        """Remember this frame (call once the step has succeeded)."""
+        self._q = frame.q
+        self._target = frame.position
+        self._dt = frame.dt
+
+
+# --- tasks as arrays (orientation paths) --------------------------------------------------------
+def position_task(chain: Chain, target: Vec3) -> tuple[FloatArray, FloatArray]:
+    """(3, n) hand-point Jacobian [m/rad] and (3,) position error target - hand [m]."""
+    pos = np.array(chain.positions)  # (n, 3)
+    axes = np.array(chain.axes)  # (n, 3)
+    hand = np.array(chain.hand)
+    jac: FloatArray = np.cross(axes, hand - pos).T
+    return jac, np.array(target) - hand
+
+
+def orientation_task(arm: ArmModel, chain: Chain, normal: Vec3 | None, finger: Vec3 | None
+                     ) -> tuple[FloatArray, FloatArray]:
+    """(k, n) Jacobian [1/rad] and (k,) error of the hand-direction task, k = 3 or 6.
+
+    Each requested direction d (palm normal, finger) contributes the error d_target - d and the
+    Jacobian columns axis_i x d; the error vanishes exactly when the hand points as asked.
+    """
+    n_now, f_now = arm.hand_rotation_axes(chain.rotation)
+    axes = np.array(chain.axes)  # (n, 3)
+    blocks: list[FloatArray] = []
+    errors: list[FloatArray] = []
+    for want, now in ((normal, n_now), (finger, f_now)):
+        if want is not None:
+            blocks.append(np.cross(axes, np.array(now)).T)
+            errors.append(np.array(want) - np.array(now))
+    return np.vstack(blocks), np.concatenate(errors)
+
+
+# --- coordinate-wise sweeps (CCD, fuzzy) ---------------------------------------------------------
+def sweep(arm: ArmModel, frame: Frame, q: list[float], joints: Sequence[int],
+          wrist: frozenset[int], weight: float, eps: float,
+          step: Callable[[int, float], float] | None = None) -> tuple[Vec3, float]:
+    """One pass over ``joints`` (tip to base), updating ``q`` in place.
+
+    For each joint, theta is the angle about its unit axis w that best turns the hand onto the
+    target: it maximises sum_k c_k a_k . R(theta) b_k over (weight, wanted, current) pairs -- the
+    vectors from the joint to target and hand (weight 1) and, for the ``wrist`` joints, the
+    wanted and current palm normal / finger direction (weight ``weight`` [m^2]). The maximiser
+    is theta = atan2(S, C) with S = sum c a . (w x b) and C = sum c (a . b - (a . w)(b . w));
+    with the position pair alone it is the classic CCD angle. It is 0 when |(S, C)| <= ``eps``
+    (the hand on the axis). The joint then turns by ``step(i, theta)`` (theta itself when None),
+    clamped into the frame's box. Visiting tip to base keeps each joint's position and axis from
+    the one forward-kinematics pass valid; the hand and its directions are carried along by
+    exact rotations.
+
+    Returns:
+        (hand position at the new q [m], largest |joint change| [rad]).
+    """
+    c = arm.chain(q)
+    hand = c.hand
+    tx, ty, tz = frame.position
+    want_n, want_f = frame.normal, frame.finger
+    oriented = want_n is not None or want_f is not None
+    nrm, fng = arm.hand_rotation_axes(c.rotation) if oriented else (hand, hand)
+    lo, hi = frame.lo, frame.hi
+    moved = 0.0
+    for i in joints:
+        px, py, pz = c.positions[i]
+        w = c.axes[i]
+        wx, wy, wz = w
+        ux, uy, uz = hand[0] - px, hand[1] - py, hand[2] - pz
+        vx, vy, vz = tx - px, ty - py, tz - pz
+        # The position pair, inline: this is the hot path.
+        s = vx * (wy * uz - wz * uy) + vy * (wz * ux - wx * uz) + vz * (wx * uy - wy * ux)
+        cc = (vx * ux + vy * uy + vz * uz
+              - (vx * wx + vy * wy + vz * wz) * (ux * wx + uy * wy + uz * wz))
+        if oriented and i in wrist:
+            for want, now in ((want_n, nrm), (want_f, fng)):
+                if want is not None:
+                    s += weight * dot(want, cross(w, now))
+                    cc += weight * (dot(want, now) - dot(want, w) * dot(now, w))
+        if s * s + cc * cc <= eps * eps:
+            continue
+        theta = math.atan2(s, cc)
+        if step is not None:
+            theta = step(i, theta)
+        x = q[i] + theta
+        x = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
+        theta = x - q[i]
+        if theta == 0.0:
+            continue
+        q[i] = x
+        cs = math.cos(theta)
+        sn = math.sin(theta)
+        r = rotate((ux, uy, uz), w, cs, sn)
+        hand = (px + r[0], py + r[1], pz + r[2])
+        if oriented:
+            nrm = rotate(nrm, w, cs, sn)
+            fng = rotate(fng, w, cs, sn)
+        if abs(theta) > moved:
+            moved = abs(theta)
+    return hand, moved
+
+
+def null_space_projector(jac: FloatArray, tol: float) -> FloatArray:
+    """(n, n) orthogonal projector onto the null space of ``jac`` (k, n).
+
+    Exact (I - V_r V_r^T over the singular values above ``tol``), not the damped
+    I - J^T (J J^T + lambda^2)^-1 J: a damped projector leaks the secondary task into the primary
+    one, which then settles with a residual error wherever the two disagree.
+    """
+    _, sv, vt = np.linalg.svd(jac)
+    vr = vt[: int(np.count_nonzero(sv > tol))]
+    out: FloatArray = np.eye(jac.shape[1]) - vr.T @ vr
+    return out
+
+
+def fit_scale(q: FloatArray, step: FloatArray, lo: FloatArray, hi: FloatArray) -> float:
+    """Largest s in [0, 1] with lo <= q + s * step <= hi (``q`` itself inside)."""
+    s = 1.0
+    for x, d, a, b in zip(q.tolist(), step.tolist(), lo.tolist(), hi.tolist()):
+        if d > 0.0 and x + d > b:
+            s = min(s, max(b - x, 0.0) / d)
+        elif d < 0.0 and x + d < a:
+            s = min(s, max(x - a, 0.0) / -d)
+    return s
+
+
+def null_space_step(j1: FloatArray, j2: FloatArray, e2: FloatArray, free: npt.NDArray[np.bool_],
+                    q: FloatArray, lo: FloatArray, hi: FloatArray, tol: float,
+                    damping2: float | None) -> FloatArray:
+    """Step of a secondary task that leaves the primary task alone, fitted into the box.
+
+    The step moves only ``free`` joints, lies in the null space of the primary Jacobian ``j1``
+    (k1, n) restricted to them, and reduces the secondary error ``e2`` (k2,) with Jacobian ``j2``
+    (k2, n): a damped least-squares step (damping ``damping2``) or, with ``damping2`` None, a
+    transpose step with Buss's step size. Joints resting on a bound that the step pushes outward
+    are dropped and the step recomputed; then the whole step is scaled down to fit the box from
+    ``q`` (scaling keeps it in the null space, clipping joint by joint would not).
+    """
+    n = q.size
+    active = free.copy()
+    step = np.zeros(n)
+    for _ in range(n):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            return np.zeros(n)
+        j2n = j2[:, idx] @ null_space_projector(j1[:, idx], tol)
+        if damping2 is None:
+            g = j2n.T @ e2
+            v = j2n @ g
+            vv = float(v @ v)
+            d = (float(e2 @ v) / vv) * g if vv > 1e-300 else np.zeros(idx.size)
+        else:
+            d = j2n.T @ np.linalg.solve(j2n @ j2n.T + damping2 * np.eye(j2n.shape[0]), e2)
+        step = np.zeros(n)
+        step[idx] = d
+        blocked = active & (((step > 0.0) & (q >= hi)) | ((step < 0.0) & (q <= lo)))
+        if not blocked.any():
+            break
+        active &= ~blocked
+    out: FloatArray = fit_scale(q, step, lo, hi) * step
+    return out
+
+
+def clamp_norm(v: FloatArray, limit: float) -> FloatArray:
+    """``v`` scaled down to norm ``limit`` if longer."""
+    n = float(np.linalg.norm(v))
+    if n > limit:
+        out: FloatArray = v * (limit / n)
+        return out
+    return v

@@ -1,0 +1,89 @@
+"""Cyclic coordinate descent IK (paper section 6.1, configuration 2).
+
+One sweep visits the joints from the hand back to the base; each joint turns by the angle about
+its own axis that best aligns the hand with the target (Wang & Chen 1991; the closed form is in
+:func:`hs_robot.controllers._common.sweep`), clamped to this frame's feasible box.
+Visiting tip-to-base means a joint's own position and axis are not changed by the joints visited
+before it in the sweep, so one forward-kinematics pass per sweep suffices: the hand (and palm
+directions) are carried along by exact rigid rotations.
+
+Orientation: for the wrist joints (those after the elbow) the objective also rewards turning the
+palm normal / finger direction onto the desired ones, weighted by ``orientation_weight_m``
+squared. The shoulder and elbow joints keep pure position objectives, so at the fixed point the
+position is exact and the wrist settles on the best orientation: position has priority.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from hs_robot.arm import ArmModel
+from hs_robot.config import check_float
+from hs_robot.controllers import _common as cm
+from hs_robot.controllers.base import Controller, HandTarget, StepResult
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CCDConfig(cm.SolverConfig):
+    """CCD parameters.
+
+    Attributes:
+        sweeps: maximum tip-to-base sweeps per frame.
+        orientation_weight_m: length [m] that one unit of hand-direction error counts as in the
+            wrist joints' objective (compared with the position error [m]).
+    """
+
+    sweeps: int = 1
+    orientation_weight_m: float = 0.1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        src = "CCDConfig"
+        cm.check_int(self.sweeps, src, "sweeps", 1, 1000)
+        check_float(self.orientation_weight_m, src, "orientation_weight_m", lo=0.0, hi=10.0)
+
+
+class CCDController(Controller):
+    """Cyclic-coordinate-descent IK controller (``"ccd"``); see :class:`CCDConfig`."""
+
+    name = "ccd"
+
+    def __init__(self, arm: ArmModel, config: CCDConfig | None = None, **params: Any) -> None:
+        super().__init__(arm)
+        self.config = cm.build_config(CCDConfig, config, params, "ccd controller")
+        self._wrist = cm.wrist_joints(arm)
+        self._eps = 1e-12 * arm.reach * arm.reach
+
+    def solve(
+        self, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike, dt: float
+    ) -> StepResult:
+        frame = cm.begin(self.arm, q, target, dt)
+        qs, hand, its = self._solve(frame, list(frame.q))
+        return cm.finish(self.arm, frame, qs, its, self.config.reach_tolerance_m, hand=hand)
+
+    def _solve(self, frame: cm.Frame, q: list[float]) -> tuple[list[float], cm.Vec3, int]:
+        """Sweeps in plain floats; returns (q, hand at q, sweeps)."""
+        cfg = self.config
+        oriented = frame.normal is not None or frame.finger is not None
+        # Position-only targets skip joints that cannot move the hand (e.g. a roll about it).
+        joints = cm.joint_order(self.arm, oriented)
+        wo = cfg.orientation_weight_m ** 2
+        tx, ty, tz = frame.position
+        tol2 = cfg.tolerance_m * cfg.tolerance_m
+        q = list(q)
+        hand: cm.Vec3 = (0.0, 0.0, 0.0)
+        its = 0
+        while its < cfg.sweeps:
+            hand, moved = cm.sweep(self.arm, frame, q, joints, self._wrist, wo, self._eps)
+            its += 1
+            ex, ey, ez = tx - hand[0], ty - hand[1], tz - hand[2]
+            if ex * ex + ey * ey + ez * ez <= tol2 and (not oriented or moved < 1e-6):
+                break
+        return q, hand, its
