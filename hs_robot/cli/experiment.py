@@ -59,10 +59,11 @@ def run_paper(args: argparse.Namespace) -> int:
                 print(f"  {c['label']:<32} {c['outcome']}: {c.get('error', '')}")
                 continue
             cp = ", ".join(f"{v:.1f}" for v in c["contact_point_mm"])
-            shift = c["shift_toward_right_mm"]
-            print(f"  {c['label']:<32} contact [{cp}] mm, "
+            vec, along = c["shift_from_reference_mm"], c["shift_toward_right_mm"]
+            shift = "-" if vec is None else (
+                "[" + ", ".join(f"{v:+.1f}" for v in vec) + f"] mm ({along:+.1f} toward right)")
+            print(f"  {c['label']:<30} contact [{cp}] mm, "
                   f"{c['from_midpoint_toward_right_mm']:+.1f} mm from the shoulder midpoint "
-                  f"toward right; shift from reference "
-                  f"{'-' if shift is None else format(shift, '+.1f')} mm toward right")
+                  f"toward right; shift from reference {shift}")
     print(f"\nreport: {args.out}/report.md   data: {args.out}/experiment.json")
     return 0
