@@ -1,0 +1,369 @@
+"""The MuJoCo twin backend: both arms in one generated scene, driven by servo-like actuators.
+
+Targets written through the HAL become the position actuators' set points; ``advance(dt)`` steps
+the physics for one control period in equal steps no longer than the configured timestep;
+``read_positions`` returns the simulated joint angles, so controllers see the servos' lag.
+Per frame the backend measures the grip (palm-to-palm contact and its normal force) and the
+closest approach between the arms; ``report()`` returns the figures for the run report.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from hs_robot.arm import ArmModel
+from hs_robot.errors import (
+    BackendError,
+    ConfigError,
+    HardwareFaultError,
+    NotConnectedError,
+    SafetyError,
+    TorqueDisabledError,
+)
+from hs_robot.hal.base import Backend, FloatArray
+from hs_robot.sim.actuators import GRIPPER, TwinConfig, load_twin_config
+from hs_robot.sim.render import (
+    DEFAULT_FPS,
+    DEFAULT_SIZE,
+    VIDEO_SUFFIXES,
+    framing,
+    write_video,
+)
+from hs_robot.sim.scene import build_scene
+
+log = logging.getLogger(__name__)
+
+SHAKE_TAG = "shake"
+_OPTIONS = ("initial", "video", "video_fps", "video_size", "view", "seed", "actuators",
+            "progress")
+# Bodies that make up a hand: everything distal to the wrist-flex joint (as a human hand begins
+# at the wrist), i.e. the wrist bracket, the palm and the moving jaw.
+_HAND_LINKS = ("wrist_flex", "wrist_roll", GRIPPER)
+_DISTANCE_CAP = 1.0  # [m] geom distances beyond this are not needed exactly
+
+
+class MujocoBackend(Backend):
+    """Both arms simulated in one MuJoCo scene.
+
+    Options:
+        initial: mapping arm name -> (n,) start angles [rad] (default: each arm's home pose).
+        video: path of a ``.mp4`` or ``.gif`` to render after the run (on ``disconnect``).
+        video_fps: frames per second of the video (default 30).
+        video_size: (width, height) [px] (default 640 × 480).
+        view: open the live viewer when a display exists (default False).
+        actuators: path of an actuator file (default ``sim/actuators.toml``).
+        progress: show a progress bar while rendering (default True).
+        seed: accepted for interface parity; the physics is deterministic.
+
+    ``safe_stop`` holds: every actuator's set point becomes its joint's present angle, so the
+    arms stay where they are (as servos with torque on would), and later writes are refused.
+    """
+
+    name = "mujoco"
+    realtime = False
+
+    def __init__(self, arms: Mapping[str, ArmModel], **options: Any) -> None:
+        super().__init__(arms, **options)
+        unknown = sorted(set(options) - set(_OPTIONS))
+        if unknown:
+            raise ConfigError("mujoco backend", unknown[0],
+                              f"unknown option; valid: {', '.join(_OPTIONS)}")
+        path = options.get("actuators")
+        self.config: TwinConfig = (load_twin_config(path) if path is not None
+                                   else TwinConfig.default())
+        self.model = build_scene(self.arms, self.config)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._qadr: dict[str, np.ndarray[Any, np.dtype[np.intp]]] = {}
+        self._act: dict[str, np.ndarray[Any, np.dtype[np.intp]]] = {}
+        self._gripper: dict[str, tuple[int, int]] = {}
+        for name, arm in self.arms.items():
+            self._qadr[name] = np.array(
+                [m.jnt_qposadr[m.joint(f"{name}/{j}").id] for j in arm.joint_names], dtype=np.intp)
+            self._act[name] = np.array(
+                [m.actuator(f"{name}/{j}").id for j in arm.joint_names], dtype=np.intp)
+            self._gripper[name] = (int(m.jnt_qposadr[m.joint(f"{name}/{GRIPPER}").id]),
+                                   int(m.actuator(f"{name}/{GRIPPER}").id))
+        self._initial = self._initial_pose(options.get("initial") or {})
+        self._classify_geoms()
+        self._video = self._video_options(options)
+        self._view_requested = bool(options.get("view", False))
+        self._progress = bool(options.get("progress", True))
+        self.connected = False
+        self.holding = False
+        self._viewer: Any = None
+        self._reset_stats()
+
+    # --- setup helpers ----------------------------------------------------------------------
+    def _initial_pose(self, initial: Mapping[str, Any]) -> dict[str, FloatArray]:
+        out: dict[str, FloatArray] = {}
+        for name, arm in self.arms.items():
+            q = np.array(initial.get(name, arm.home), dtype=np.float64).reshape(-1)
+            if q.shape != (arm.n,) or not np.isfinite(q).all():
+                raise ConfigError("mujoco backend", f"initial[{name}]",
+                                  f"must be {arm.n} finite angles [rad], got {q.tolist()}")
+            if not arm.within_limits(q):
+                raise ConfigError("mujoco backend", f"initial[{name}]",
+                                  f"outside the joint limits: {q.tolist()}")
+            out[name] = q
+        unknown = set(initial) - set(self.arms)
+        if unknown:
+            raise ConfigError("mujoco backend", "initial", f"unknown arms {sorted(unknown)}")
+        return out
+
+    def _classify_geoms(self) -> None:
+        """Find each arm's collision geoms, its palm, and the geoms that make up its hand."""
+        m = self.model
+        root_of = {int(m.body(f"{n}/base").id): n for n in self.arms}
+        self._arm_of_geom: dict[int, str] = {}
+        hand: set[int] = set()
+        per_arm: dict[str, list[int]] = {n: [] for n in self.arms}
+        hand_bodies = {int(m.body(f"{n}/{b}").id) for n in self.arms for b in _HAND_LINKS}
+        for g in range(m.ngeom):
+            if not (m.geom_contype[g] or m.geom_conaffinity[g]):
+                continue
+            body = int(m.geom_bodyid[g])
+            arm = root_of.get(int(m.body_rootid[body]))
+            if arm is None:
+                continue  # the floor
+            self._arm_of_geom[g] = arm
+            per_arm[arm].append(g)
+            if body in hand_bodies:
+                hand.add(g)
+        self._palm = {n: int(m.geom(f"{n}/palm").id) for n in self.arms}
+        self._palm_pair = frozenset(self._palm.values()) if len(self.arms) == 2 else frozenset()
+        names = list(self.arms)
+        # Closest approach between arms: every cross-arm pair except hand against hand.
+        self._distance_pairs = [
+            (a, b)
+            for i, n1 in enumerate(names) for n2 in names[i + 1:]
+            for a in per_arm[n1] for b in per_arm[n2]
+            if not (a in hand and b in hand)
+        ]
+
+    def _video_options(self, options: Mapping[str, Any]) -> dict[str, Any] | None:
+        path = options.get("video")
+        if not path:
+            return None
+        p = Path(path)
+        if p.suffix.lower() not in VIDEO_SUFFIXES:
+            raise ConfigError("--video", str(path), f"must end in {' or '.join(VIDEO_SUFFIXES)}")
+        fps = float(options.get("video_fps", DEFAULT_FPS))
+        if not 1.0 <= fps <= 240.0:
+            raise ConfigError("--video", "fps", f"must be in [1, 240], got {fps:g}")
+        size = tuple(int(v) for v in options.get("video_size", DEFAULT_SIZE))
+        if len(size) != 2:
+            raise ConfigError("--video", "size", f"must be (width, height), got {size}")
+        return {"path": p, "fps": fps, "size": size}
+
+    def _reset_stats(self) -> None:
+        self._sim_time = 0.0
+        self._physics_wall = 0.0
+        self._wall_start: float | None = None
+        self._wall_last: float | None = None
+        self._frames = 0
+        self._shake_frames = 0
+        self._touch_frames = 0
+        self._forces: list[float] = []
+        self._min_distance = math.inf
+        self._arm_contact_frames = 0
+        self._self_contact_frames = 0
+        self._substeps = 0
+        self._states: list[FloatArray] = []
+        self._next_video_t = 0.0
+        self._rendered = False
+
+    # --- Backend ------------------------------------------------------------------------------
+    def connect(self) -> None:
+        """Reset the physics to the initial pose with every actuator holding it."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        for name, q in self._initial.items():
+            d.qpos[self._qadr[name]] = q
+            d.ctrl[self._act[name]] = q
+            qa, act = self._gripper[name]
+            g = self.arms[name].description.gripper
+            hold = min(max(self.config.gripper_hold, g.lower), g.upper)
+            d.qpos[qa] = hold
+            d.ctrl[act] = hold
+        mujoco.mj_forward(m, d)
+        self._reset_stats()
+        self.connected = True
+        self.holding = False
+        if self._video is not None:
+            self._record_state()
+        if self._view_requested and self._viewer is None:
+            from hs_robot.sim.viewer import open_viewer
+
+            self._viewer = open_viewer(m, d, framing(self.arms))
+        self._wall_start = time.perf_counter()
+
+    def read_positions(self) -> dict[str, FloatArray]:
+        self._require_connected()
+        q = self.data.qpos
+        return {name: q[adr].copy() for name, adr in self._qadr.items()}
+
+    def write_targets(self, targets: Mapping[str, FloatArray]) -> None:
+        self._require_connected()
+        if self.holding:
+            raise TorqueDisabledError("mujoco: safe-stopped (holding); no further goals accepted")
+        for name, t in targets.items():
+            arm = self.arms[name]
+            v = np.asarray(t, dtype=np.float64).reshape(-1)
+            if v.shape != (arm.n,) or not np.isfinite(v).all():
+                raise SafetyError(f"mujoco: bad goal for {name}: {v.tolist()}")
+            if np.any(v < arm.limits[:, 0] - 1e-9) or np.any(v > arm.limits[:, 1] + 1e-9):
+                raise SafetyError(f"mujoco: goal for {name} outside joint limits: {v.tolist()}")
+            self.data.ctrl[self._act[name]] = v
+
+    def advance(self, dt: float) -> None:
+        """Integrate ``dt`` seconds in ceil(dt / timestep) equal steps."""
+        self._require_connected()
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"advance: dt must be > 0 s, got {dt}")
+        m, d = self.model, self.data
+        n = max(1, math.ceil(dt / self.config.timestep - 1e-9))
+        m.opt.timestep = dt / n
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, nstep=n)
+        t1 = time.perf_counter()
+        self._physics_wall += t1 - t0
+        self._substeps = n
+        self._sim_time += dt
+        if not np.isfinite(d.qpos).all():
+            raise HardwareFaultError("mujoco: the simulation diverged (non-finite joint state)")
+        if self._video is not None:
+            self._record_state()
+        if self._viewer is not None:
+            self._viewer.sync(self._sim_time)
+        self._wall_last = time.perf_counter()
+
+    def on_frame(self, t: float, tags: frozenset[str]) -> None:
+        """Gather the per-frame grip and clearance figures (after ``advance``)."""
+        if not self.connected:
+            return
+        self._frames += 1
+        m, d = self.model, self.data
+        touching = False
+        force = 0.0
+        arm_contact = self_contact = False
+        f6 = np.zeros(6)
+        geom_arm = self._arm_of_geom
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            a1, a2 = geom_arm.get(g1), geom_arm.get(g2)
+            if a1 is None or a2 is None:
+                continue  # against the floor
+            if frozenset((g1, g2)) == self._palm_pair:
+                touching = True
+                mujoco.mj_contactForce(m, d, i, f6)
+                force += float(f6[0])
+            elif a1 != a2:
+                arm_contact = True
+            else:
+                self_contact = True
+        self._arm_contact_frames += arm_contact
+        self._self_contact_frames += self_contact
+        if SHAKE_TAG in tags:
+            self._shake_frames += 1
+            if touching:
+                self._touch_frames += 1
+                self._forces.append(force)
+        dmin = self._min_distance
+        for a, b in self._distance_pairs:
+            dist = mujoco.mj_geomDistance(m, d, a, b, _DISTANCE_CAP, None)
+            if dist < dmin:
+                dmin = dist
+        self._min_distance = dmin
+
+    def report(self) -> dict[str, Any]:
+        """Grip, clearance and speed figures for the run report (see the module docstring)."""
+        wall = ((self._wall_last or 0.0) - (self._wall_start or 0.0)) if self._wall_last else 0.0
+        forces = np.array(self._forces)
+        return {
+            "grip": {
+                "contact_fraction": (self._touch_frames / self._shake_frames
+                                     if self._shake_frames else None),
+                "normal_force_n": {
+                    "mean": float(forces.mean()) if forces.size else None,
+                    "max": float(forces.max()) if forces.size else None,
+                },
+                "shake_frames": self._shake_frames,
+            },
+            "min_link_distance_mm": (self._min_distance * 1e3
+                                     if math.isfinite(self._min_distance) else None),
+            "realtime_factor": self._sim_time / wall if wall > 0 else None,
+            "twin": {
+                "physics_realtime_factor": (self._sim_time / self._physics_wall
+                                            if self._physics_wall > 0 else None),
+                "physics_steps_per_frame": self._substeps,
+                "timestep_s": self.config.timestep,
+                "gravcomp": self.config.gravcomp,
+                "arm_contact_frames": self._arm_contact_frames,
+                "self_contact_frames": self._self_contact_frames,
+                "frames": self._frames,
+                "video": str(self._video["path"]) if self._video else None,
+            },
+        }
+
+    def safe_stop(self) -> None:
+        """Hold every joint at its present angle; refuse further goals."""
+        if not self.connected:
+            return
+        d = self.data
+        for name, adr in self._qadr.items():
+            d.ctrl[self._act[name]] = d.qpos[adr]
+        self.holding = True
+
+    def disconnect(self) -> None:
+        """Render the video if one was asked for, close the viewer. Safe to call twice."""
+        if self._video is not None and not self._rendered and self._states:
+            self._rendered = True
+            self.render_video()
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+        self.connected = False
+
+    # --- video ----------------------------------------------------------------------------------
+    def _record_state(self) -> None:
+        assert self._video is not None
+        # Sample the state whenever a video frame time has been reached (at most one per frame).
+        if self.data.time + 1e-9 >= self._next_video_t:
+            self._states.append(self.data.qpos.copy())
+            self._next_video_t += 1.0 / self._video["fps"]
+
+    def render_video(self) -> Path | None:
+        """Render the recorded states now; errors are logged, not raised (the run is over)."""
+        if self._video is None or not self._states:
+            return None
+        v = self._video
+        try:
+            t0 = time.perf_counter()
+            out = write_video(v["path"], self.model, self._states,
+                              framing(self.arms, aspect=v["size"][0] / v["size"][1]),
+                              fps=v["fps"], size=v["size"], show_progress=self._progress)
+            log.info("video: %s (%d frames in %.1f s)", out, len(self._states),
+                     time.perf_counter() - t0)
+            return out
+        except (BackendError, ConfigError, OSError) as exc:
+            log.error("video not written: %s", exc)
+            return None
+
+    @property
+    def recorded_states(self) -> int:
+        """Number of states recorded for the video so far."""
+        return len(self._states)
+
+    def _require_connected(self) -> None:
+        if not self.connected:
+            raise NotConnectedError("mujoco: not connected")

@@ -1,0 +1,183 @@
+"""The MuJoCo twin backend through the HAL: holding, lag, sag, the backend's invariants, a
+controller on the twin, a full handshake with grip contact, and --view without a display."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hs_robot.controllers import HandTarget, make_controller
+from hs_robot.errors import ConfigError, NotConnectedError, SafetyError, TorqueDisabledError
+from hs_robot.hal import Hal, make_backend
+from hs_robot.sim.actuators import actuator_file
+from hs_robot.sim.backend import MujocoBackend
+from hs_robot.sim.scene import default_arms
+
+DT = 1.0 / 60.0
+
+
+def _run(hal: Hal, backend: MujocoBackend, targets: dict[str, np.ndarray], frames: int) -> None:
+    for _ in range(frames):
+        hal.send(targets)
+        backend.advance(DT)
+
+
+def test_registry_builds_the_twin() -> None:
+    """make_backend("mujoco") returns the twin with both arms in one model."""
+    be = make_backend("mujoco", default_arms())
+    assert isinstance(be, MujocoBackend)
+    assert be.model.nu == 12
+
+
+def test_connect_starts_at_home_and_holds_it() -> None:
+    """After connect the arms are at home and stay within 1 mrad of it for 2 s of physics."""
+    arms = default_arms()
+    with MujocoBackend(arms) as be:
+        q0 = be.read_positions()
+        for n, a in arms.items():
+            assert np.allclose(q0[n], a.home)
+        for _ in range(120):
+            be.advance(DT)
+        q = be.read_positions()
+        for n, a in arms.items():
+            assert np.max(np.abs(q[n] - a.home)) < 1e-3
+
+
+def test_without_gravity_compensation_the_arm_sags(tmp_path: Path) -> None:
+    """With gravcomp off the servos alone hold the arm: it sags under gravity, by a bounded
+    amount, in the direction gravity pulls (the elbow folds further down)."""
+    p = tmp_path / "no_gravcomp.toml"
+    p.write_text(actuator_file().read_text().replace("gravcomp = true", "gravcomp = false"))
+    arms = default_arms()
+    with MujocoBackend(arms, actuators=str(p)) as be:
+        for _ in range(120):
+            be.advance(DT)
+        q = be.read_positions()["left"]
+    sag = q - arms["left"].home
+    elbow = arms["left"].joint_names.index("elbow_flex")
+    assert 0.005 < sag[elbow] < 0.05  # positive elbow_flex folds the forearm down
+    assert np.max(np.abs(sag)) < 0.05
+
+
+def test_positions_are_read_back_from_the_physics() -> None:
+    """A written target is not a measured position: the joint lags, then converges."""
+    arms = default_arms()
+    with MujocoBackend(arms) as be:
+        hal = Hal(be, DT)
+        goal = {n: a.home + np.array([0.3, -0.2, -0.3, 0.2, 0.3]) for n, a in arms.items()}
+        hal.send(goal)
+        assert np.allclose(be.read_positions()["left"], arms["left"].home)  # no time passed
+        be.advance(DT)
+        q1 = be.read_positions()["left"]
+        sent = hal.last_sent("left")
+        assert sent is not None
+        assert np.max(np.abs(q1 - sent)) > 1e-3  # one frame is not enough: the servo lags
+        _run(hal, be, goal, 90)
+        q = be.read_positions()
+        for n in arms:
+            assert np.max(np.abs(q[n] - goal[n])) < 5e-3
+
+
+def test_advance_splits_the_period_into_short_steps() -> None:
+    """advance(1/60) integrates exactly 1/60 s in steps no longer than 2 ms."""
+    with MujocoBackend(default_arms()) as be:
+        be.advance(DT)
+        assert be.model.opt.timestep <= 0.002 + 1e-12
+        assert be.data.time == pytest.approx(DT, abs=1e-12)
+        assert be.report()["twin"]["physics_steps_per_frame"] == math.ceil(DT / 0.002)
+        with pytest.raises(ValueError):
+            be.advance(0.0)
+
+
+def test_backend_invariants() -> None:
+    """Goals need a connection, finite values inside the limits, and no safe stop before."""
+    arms = default_arms()
+    be = MujocoBackend(arms)
+    with pytest.raises(NotConnectedError):
+        be.read_positions()
+    be.connect()
+    bad = arms["left"].home.copy()
+    bad[0] = 5.0
+    with pytest.raises(SafetyError, match="outside joint limits"):
+        be.write_targets({"left": bad})
+    with pytest.raises(SafetyError):
+        be.write_targets({"left": np.full(5, np.nan)})
+    be.advance(DT)
+    held = be.read_positions()
+    be.safe_stop()
+    with pytest.raises(TorqueDisabledError):
+        be.write_targets({n: a.home for n, a in arms.items()})
+    for _ in range(30):
+        be.advance(DT)
+    after = be.read_positions()
+    for n in arms:  # holding: the arms stay where the stop caught them
+        assert np.max(np.abs(after[n] - held[n])) < 2e-3
+    be.disconnect()
+    be.disconnect()  # safe twice
+
+
+def test_options_are_checked() -> None:
+    """Unknown options and bad initial poses or video names are refused with ConfigError."""
+    arms = default_arms()
+    with pytest.raises(ConfigError, match="unknown option"):
+        MujocoBackend(arms, port="/dev/ttyUSB0")
+    with pytest.raises(ConfigError, match="initial"):
+        MujocoBackend(arms, initial={"left": [0.0, 9.0, 0.0, 0.0, 0.0]})
+    with pytest.raises(ConfigError, match="video"):
+        MujocoBackend(arms, video="out.avi")
+    be = MujocoBackend(arms, initial={"left": [0.0, 0.5, 0.5, 0.0, 0.0]}, seed=3)
+    be.connect()
+    assert np.allclose(be.read_positions()["left"], [0.0, 0.5, 0.5, 0.0, 0.0])
+
+
+def test_a_controller_reaches_a_static_target_on_the_twin() -> None:
+    """The DLS controller, closing the loop on simulated positions, brings the hand within 2 mm
+    of a reachable static target."""
+    arms = default_arms()
+    arm = arms["left"]
+    ctl = make_controller("dls", arm)
+    target = HandTarget(position=arm.neutral_hand() + np.array([0.05, 0.04, 0.05]))
+    with MujocoBackend(arms) as be:
+        hal = Hal(be, DT)
+        for _ in range(150):
+            q = hal.read()
+            cmd = {"left": ctl.step(q["left"], target, DT), "right": arms["right"].home}
+            hal.send(cmd)
+            be.advance(DT)
+        hand = arm.fk(be.read_positions()["left"]).hand
+    assert np.linalg.norm(hand - target.position) < 2e-3
+
+
+def test_full_handshake_on_the_twin_grips_and_view_without_display_continues(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """`hs-robot handshake --backend mujoco --view` with no display warns once, runs the whole
+    handshake headless, and the report shows the palms touching through the shake and the arms
+    otherwise apart."""
+    from hs_robot.cli import main
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    report = tmp_path / "r.json"
+    with caplog.at_level(logging.WARNING, logger="hs_robot.sim.viewer"):
+        code = main(["handshake", "--backend", "mujoco", "--controllers", "jt,jt", "--view",
+                     "--report", str(report)])
+    assert code == 0
+    warnings = [r for r in caplog.records if r.name == "hs_robot.sim.viewer"]
+    assert len(warnings) == 1 and "no display" in warnings[0].getMessage()
+    r = json.loads(report.read_text())
+    assert r["outcome"] == "shook" and r["backend"] == "mujoco"
+    grip = r["grip"]
+    assert grip["shake_frames"] > 0
+    assert grip["contact_fraction"] >= 0.8
+    assert grip["normal_force_n"]["mean"] > 0.0
+    assert grip["normal_force_n"]["max"] >= grip["normal_force_n"]["mean"]
+    assert r["min_link_distance_mm"] > 0.0
+    assert r["realtime_factor"] > 1.0
+    assert r["twin"]["arm_contact_frames"] == 0
