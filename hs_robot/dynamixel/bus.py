@@ -386,6 +386,19 @@ class DynamixelBus:
         reg = self.register(dxl_id, name)
         return reg.decode(self.read_raw(dxl_id, reg.address, reg.size))
 
+    def read_registers(self, dxl_id: int, names: Sequence[str]) -> dict[str, int]:
+        """Several registers of one servo with one read of the address range covering them.
+
+        Per-servo reads are slower than a sync read but each has its own packet timeout, so
+        they also work on servos still at the factory Return Delay Time (0.5 ms per reply),
+        where the SDK's sync read timeout, which ignores return delays, expires first.
+        """
+        regs = [self.register(dxl_id, n) for n in names]
+        start, length = self.span({dxl_id: regs})
+        raw = self.read_raw(dxl_id, start, length).to_bytes(length, "little")
+        return {r.name: r.decode(int.from_bytes(raw[r.address - start:r.end - start], "little"))
+                for r in regs}
+
     def write(self, dxl_id: int, name: str, value: int) -> None:
         """Write a register by name and check the status packet.
 

@@ -175,18 +175,15 @@ def presence_differences(bus: DynamixelBus, servos: Sequence[ServoConfig]
 def eeprom_differences(bus: DynamixelBus, servos: Sequence[ServoConfig]) -> list[Difference]:
     """Model number and EEPROM settings of the servos, against the config.
 
-    Servos that do not answer a ping are ``presence`` differences. One sync read per bus reads
-    every servo's EEPROM settings (the layout agrees across the X series).
+    Servos that do not answer a ping are ``presence`` differences. Each servo's settings are
+    read with one read of the range covering them (this works at any Return Delay Time).
     """
     diffs, present = presence_differences(bus, servos)
-    if not present:
-        return diffs
-    wanted = {s.id: eeprom_settings(s) for s in present}
-    regs = {s.id: tuple(s.table[name] for name in wanted[s.id]) for s in present}
-    values = bus.sync_read(regs)
     for s in present:
-        for name, expected in wanted[s.id].items():
-            actual = values[s.id][name]
+        wanted = eeprom_settings(s)
+        values = bus.read_registers(s.id, list(wanted))
+        for name, expected in wanted.items():
+            actual = values[name]
             if actual != expected:
                 diffs.append(Difference(bus.name, s.id, s.joint, name, expected, actual))
     return diffs

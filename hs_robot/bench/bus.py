@@ -1,0 +1,291 @@
+"""Bus benchmark: achieved Dynamixel read+write loop rate against the bus's theoretical limit.
+
+One cycle is what the bridge does per frame: ``read_positions`` (one sync read, or fast sync
+read, of Present Position per bus) and ``write_targets`` (one sync write of Goal Position per
+bus), every bus in parallel, back to back with no pacing. The limit per bus follows
+``reference/dynamixel.md``: bytes on the wire × 10 bits / baud + every replying servo's return
+delay + the USB latency timer, with
+
+    sync write   14 + 5 N bytes          sync read   (14 + N) + 15 N bytes
+                                         fast        (14 + N) + 8 + 8 N bytes
+
+and buses in parallel, so the slowest bus sets the limit. With no ``--ports-file`` the emulator
+runs in this process (its CPU time per cycle is reported, so a bottleneck in the emulator shows
+as such); with one, any emulator or real hardware behind those ports is measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from hs_robot.errors import ConfigError
+
+#: Bytes on the wire (reference/dynamixel.md, "Bus timing").
+SYNC_WRITE_BASE, SYNC_WRITE_PER_SERVO = 14, 5  # 4-byte goals: header..CRC + (ID + 4) per servo
+SYNC_READ_BASE, SYNC_READ_PER_SERVO = 14, 1  # instruction: header..CRC + one ID per servo
+STATUS_PER_SERVO = 15  # one 4-byte status packet per servo
+FAST_STATUS_BASE, FAST_STATUS_PER_SERVO = 8, 8  # one packet: header + (ERR ID data CRC) each
+BITS_PER_BYTE = 10
+TARGET_RATIO = 0.8
+
+
+@dataclass(frozen=True)
+class BusLimit:
+    """The theoretical cycle of one bus.
+
+    Attributes:
+        servos: N, servos read and written per cycle.
+        baud: line rate [bit/s].
+        fast: fast sync read (one status packet) rather than sync read.
+        bytes: bytes on the wire per cycle.
+        return_delay_s: sum of the servos' return delay times [s].
+        latency_s: USB latency timer [s], once per read.
+    """
+
+    servos: int
+    baud: int
+    fast: bool
+    bytes: int
+    return_delay_s: float
+    latency_s: float
+
+    @property
+    def cycle_s(self) -> float:
+        return self.bytes * BITS_PER_BYTE / self.baud + self.return_delay_s + self.latency_s
+
+    @property
+    def hz(self) -> float:
+        return 1.0 / self.cycle_s
+
+
+def cycle_bytes(n: int, fast: bool) -> int:
+    """Bytes per read+write cycle for ``n`` servos with 4-byte positions."""
+    write = SYNC_WRITE_BASE + SYNC_WRITE_PER_SERVO * n
+    read = SYNC_READ_BASE + SYNC_READ_PER_SERVO * n
+    status = FAST_STATUS_BASE + FAST_STATUS_PER_SERVO * n if fast else STATUS_PER_SERVO * n
+    return write + read + status
+
+
+def bus_limit(n: int, baud: int, fast: bool, return_delays_s: float, latency_s: float
+              ) -> BusLimit:
+    """The theoretical cycle of one bus (see :class:`BusLimit`)."""
+    if n < 1 or baud <= 0 or latency_s < 0 or return_delays_s < 0:
+        raise ValueError("need n >= 1, baud > 0, latency >= 0, return delays >= 0")
+    return BusLimit(n, baud, fast, cycle_bytes(n, fast), return_delays_s, latency_s)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="F", help="firmware config (default: two Koch v1.1 "
+                        "arms on two 1 Mbit/s buses)")
+    parser.add_argument("--ports-file", metavar="PATH", help="JSON {bus: port}: measure what "
+                        "answers there instead of an in-process emulator")
+    parser.add_argument("--seconds", default="3", help="measuring time [s], 0.1..600 (default 3)")
+    parser.add_argument("--latency-ms", default="1",
+                        help="USB latency timer [ms]: modelled by the in-process emulator and "
+                        "assumed by the SDK (default 1); with --ports-file it is read from "
+                        "sysfs where possible")
+    parser.add_argument("--sync-read", choices=("auto", "fast", "plain"), default="auto",
+                        help="fast sync read where the firmware has it (auto), always, or never")
+
+
+def _number(text: str, option: str, lo: float, hi: float) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ConfigError(option, "value", f"must be a number in [{lo:g}, {hi:g}], got "
+                          f"{text!r}") from None
+    if not lo <= v <= hi:
+        raise ConfigError(option, "value", f"must be in [{lo:g}, {hi:g}], got {v:g}")
+    return v
+
+
+def _thread_cpu_s() -> dict[str, float]:
+    """CPU time [s] per live thread, keyed by thread name (Linux per-thread clocks)."""
+    out: dict[str, float] = {}
+    for t in threading.enumerate():
+        if t.ident is None:
+            continue
+        try:
+            clock = time.pthread_getcpuclockid(t.ident)
+            out[t.name] = time.clock_gettime(clock)
+        except (AttributeError, OSError, ValueError):
+            continue
+    return out
+
+
+def _cpu_groups(before: Mapping[str, float], after: Mapping[str, float]) -> dict[str, float]:
+    groups = {"emulator": 0.0, "bus_threads": 0.0, "main": 0.0, "other": 0.0}
+    main = threading.main_thread().name
+    for name, t1 in after.items():
+        dt = t1 - before.get(name, 0.0)
+        if name.startswith("dxl-emulator"):
+            groups["emulator"] += dt
+        elif name.startswith("dxl-"):
+            groups["bus_threads"] += dt
+        elif name == main:
+            groups["main"] += dt
+        else:
+            groups["other"] += dt
+    return groups
+
+
+@contextmanager
+def _ports(args: argparse.Namespace, latency_ms: float) -> Iterator[tuple[str | None, Any]]:
+    """(ports file or None for the config's ports, the in-process emulator or None)."""
+    if args.ports_file:
+        yield args.ports_file, None
+        return
+    import tempfile
+
+    from hs_robot.dynamixel.emulator import Emulator
+
+    emu = Emulator(args.config, latency_ms=latency_ms)
+    emu.start()
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = emu.write_ports_file(Path(tmp) / "ports.json")
+            yield str(path), emu
+    finally:
+        emu.stop()
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the benchmark; return the figures (see the module docstring)."""
+    import numpy as np
+
+    from hs_robot.arm import ArmModel
+    from hs_robot.dynamixel.backend import DynamixelBackend
+    from hs_robot.dynamixel.config import load_firmware_config
+
+    seconds = _number(args.seconds, "--seconds", 0.1, 600.0)
+    latency_ms = _number(args.latency_ms, "--latency-ms", 0.0, 255.0)
+    fast = {"auto": None, "fast": True, "plain": False}[args.sync_read]
+    config = load_firmware_config(args.config)
+    arms = {name: ArmModel.default() for name in config.arms}
+    with _ports(args, latency_ms) as (ports_file, emu):
+        options: dict[str, Any] = {"fast_sync_read": fast}
+        if emu is not None or latency_ms != 1.0:
+            options["latency_timer_ms"] = max(latency_ms, 1.0)
+        backend = DynamixelBackend(arms, config=args.config, ports_file=ports_file, **options)
+        backend.connect()
+        try:
+            for _ in range(20):  # warm-up: caches, first-call costs
+                backend.write_targets(backend.read_positions())
+            stats0 = backend.bus_stats()
+            cpu0 = _thread_cpu_s()
+            proc0 = time.process_time()
+            cycle_s: list[float] = []
+            t0 = time.perf_counter()
+            end = t0 + seconds
+            now = t0
+            while now < end:
+                q = backend.read_positions()
+                backend.write_targets(q)
+                t = time.perf_counter()
+                cycle_s.append(t - now)
+                now = t
+            elapsed = now - t0
+            proc = time.process_time() - proc0
+            cpu = _cpu_groups(cpu0, _thread_cpu_s())
+            stats = backend.bus_stats()
+        finally:
+            backend.disconnect()
+    cycles = len(cycle_s)
+    loop_hz = cycles / elapsed
+    buses: dict[str, Any] = {}
+    limits: list[BusLimit] = []
+    for name, st in stats.items():
+        servos = [s for _, s in backend.config.servos_on_bus(name)
+                  if s.id in st["servo_ids"]]
+        lim = bus_limit(len(servos), int(st["baud"]), bool(st["fast_sync_read"]),
+                        sum(s.return_delay_s for s in servos),
+                        float(st["sdk_latency_timer_ms"]) / 1000.0
+                        if emu is None else latency_ms / 1000.0)
+        limits.append(lim)
+        before = stats0[name]
+        buses[name] = {
+            "port": st["port"],
+            "servos": lim.servos,
+            "baud": lim.baud,
+            "fast_sync_read": lim.fast,
+            "bytes_per_cycle": lim.bytes,
+            "return_delay_ms": lim.return_delay_s * 1e3,
+            "latency_timer_ms": lim.latency_s * 1e3,
+            "limit_cycle_ms": lim.cycle_s * 1e3,
+            "limit_hz": lim.hz,
+            "reads": st["reads"] - before["reads"],
+            "read_retries": st["read_retries"] - before["read_retries"],
+            "read_failures": st["read_failures"] - before["read_failures"],
+        }
+    limit_hz = min(lim.hz for lim in limits)
+    ms = np.array(cycle_s) * 1e3
+    return {
+        "loop_hz": loop_hz,
+        "limit_hz": limit_hz,
+        "ratio": loop_hz / limit_hz,
+        "target_ratio": TARGET_RATIO,
+        "target_met": loop_hz / limit_hz >= TARGET_RATIO,
+        "config": backend.config.source,
+        "arms": sorted(arms),
+        "emulator": "in-process" if emu is not None else "external or hardware",
+        "cycles": cycles,
+        "seconds": elapsed,
+        "cycle_ms": {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
+                     "p99": float(np.percentile(ms, 99)), "max": float(ms.max())},
+        "cpu_ms_per_cycle": {"process": proc / cycles * 1e3,
+                             **{k: v / cycles * 1e3 for k, v in cpu.items()}},
+        "buses": buses,
+        "cores": _cores(),
+        "python": sys.version.split()[0],
+    }
+
+
+def _cores() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+        os.cpu_count() or 1)
+
+
+def format_report(r: Mapping[str, Any]) -> str:
+    """The figures as a short table."""
+    lines = [
+        f"bus loop: {r['loop_hz']:.0f} Hz achieved, {r['limit_hz']:.0f} Hz limit, ratio "
+        f"{r['ratio']:.2f} (target {r['target_ratio']:.2f}: "
+        f"{'met' if r['target_met'] else 'not met'}); {r['cycles']} cycles in "
+        f"{r['seconds']:.1f} s, emulator {r['emulator']}",
+        f"  cycle [ms]: median {r['cycle_ms']['median']:.2f}  p90 {r['cycle_ms']['p90']:.2f}  "
+        f"p99 {r['cycle_ms']['p99']:.2f}  max {r['cycle_ms']['max']:.2f}",
+        "  CPU [ms/cycle]: " + "  ".join(f"{k} {v:.2f}" for k, v in
+                                         r["cpu_ms_per_cycle"].items()) + f"  ({r['cores']} cores)",
+        "  bus     N  baud      read   bytes  limit ms  limit Hz  reads  retries  failures",
+    ]
+    for name, b in r["buses"].items():
+        mode = "fast" if b["fast_sync_read"] else "sync"
+        lines.append(
+            f"  {name:<6} {b['servos']:>2}  {b['baud']:<8}  {mode:<5}"
+            f"  {b['bytes_per_cycle']:>5}  {b['limit_cycle_ms']:>8.2f}  {b['limit_hz']:>8.0f}"
+            f"  {b['reads']:>5}  {b['read_retries']:>7}  {b['read_failures']:>8}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hs_robot.handshake.run import write_json
+
+    r = measure(args)
+    print(format_report(r))
+    if args.json:
+        write_json(args.json, r)
+        print(f"json: {args.json}")
+    return 0
+
+
+__all__ = ["BusLimit", "bus_limit", "cycle_bytes", "format_report", "measure"]
