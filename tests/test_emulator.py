@@ -485,3 +485,44 @@ def test_cli_starts_writes_ports_and_stops_on_sigterm(tmp_path: Path) -> None:
     assert proc.returncode == 0, err
     assert ports["left"] in out and ports["right"] in out
     assert not ports_file.exists()  # removed on exit: no stale ports left behind
+
+
+# -- wire-level details ------------------------------------------------------------------------
+
+
+def test_byte_stuffing_end_to_end(left: Bus) -> None:
+    """A value whose bytes contain FF FF FD survives the SDK's stuffing and the emulator's."""
+    value = -131073  # little-endian FF FF FD FF
+    assert (value & 0xFFFFFFFF).to_bytes(4, "little") == b"\xff\xff\xfd\xff"
+    assert left.w4(3, "homing_offset", value) == (OK, 0)
+    raw, res, err = left.r4(3, "homing_offset")
+    assert (res, err) == (OK, 0)
+    assert XL330["homing_offset"].decode(raw) == value
+
+
+def test_bad_crc_gets_a_crc_error_status(dxl_emulator: EmulatorFixture, left: Bus) -> None:  # noqa: F811
+    """An instruction with a corrupt CRC is answered with error 3 (CRC error)."""
+    from hs_robot.dynamixel.protocol import Instruction, PacketParser, build_instruction
+
+    pkt = bytearray(build_instruction(2, Instruction.READ, [132, 0, 4, 0]))
+    pkt[-1] ^= 0x01
+    left.port.ser.reset_input_buffer()
+    left.port.ser.write(bytes(pkt))
+    parser = PacketParser()
+    got = []
+    end = time.monotonic() + 5.0
+    while not got and time.monotonic() < end:
+        got += parser.feed(left.port.ser.read(64))
+        time.sleep(0.002)
+    assert got and got[0].is_status and got[0].id == 2 and got[0].error == ErrorCode.CRC
+    assert dxl_emulator.emulator.stats()["left"].crc_errors == 1
+
+
+def test_indirect_data_reads_follow_indirect_addresses(left: Bus) -> None:
+    """Indirect Data k reads the byte Indirect Address k points at."""
+    ia1, id1 = XL330["indirect_address_1"].address, XL330["indirect_data_1"].address
+    target = XL330["present_position"].address
+    for k in range(4):
+        assert left.ph.write2ByteTxRx(left.port, 4, ia1 + 2 * k, target + k) == (OK, 0)
+    direct = left.r4(4, "present_position")[0]
+    assert left.ph.read4ByteTxRx(left.port, 4, id1)[0] == direct
