@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -17,7 +18,7 @@ import pytest
 from dxl_fixtures import EmulatorFixture, dxl_emulator, dxl_emulator_factory  # noqa: F401
 
 from hs_robot.dynamixel.config import default_config_path
-from hs_robot.dynamixel.emulator import Emulator, parse_faults
+from hs_robot.dynamixel.emulator import EmulatedServo, Emulator, parse_faults
 from hs_robot.dynamixel.protocol import ALERT_BIT, ErrorCode, HardwareError
 from hs_robot.dynamixel.tables import get_table
 from hs_robot.errors import ConfigError
@@ -526,3 +527,65 @@ def test_indirect_data_reads_follow_indirect_addresses(left: Bus) -> None:
         assert left.ph.write2ByteTxRx(left.port, 4, ia1 + 2 * k, target + k) == (OK, 0)
     direct = left.r4(4, "present_position")[0]
     assert left.ph.read4ByteTxRx(left.port, 4, id1)[0] == direct
+
+
+# -- the motion model, on a hand-driven clock --------------------------------------------------
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _servo_on_clock(start: int = 2048) -> tuple[EmulatedServo, _Clock]:
+    clock = _Clock()
+    servo = EmulatedServo(XL330, 1, 3, clock=clock, lock=threading.RLock(), start_ticks=start)
+    return servo, clock
+
+
+def test_trapezoidal_profile_matches_the_kinematics() -> None:
+    """With profile velocity and acceleration the horn follows the trapezoid v(t), x(t)."""
+    servo, clock = _servo_on_clock()
+    pv, pa = 100, 50  # register units
+    v = pv * 0.229 * 4096 / 60.0  # ticks/s
+    a = pa * 214.577 * 4096 / 3600.0  # ticks/s^2
+    for name, value in (("profile_velocity", pv), ("profile_acceleration", pa),
+                        ("torque_enable", 1), ("goal_position", 3500)):
+        assert servo.write(A[name], XL330[name].encode(value).to_bytes(XL330[name].size,
+                                                                        "little"), 0.0) == 0
+    t_acc = v / a
+    for t in (0.5 * t_acc, t_acc, t_acc + 0.1):
+        clock.t = t
+        expected = 0.5 * a * t * t if t <= t_acc else 0.5 * a * t_acc**2 + v * (t - t_acc)
+        assert servo.present_position - 2048 == pytest.approx(expected, abs=0.02 * expected + 2)
+    clock.t = 10.0
+    assert servo.present_position == 3500
+    assert servo.register("present_velocity") == 0 and servo.register("moving") == 0
+
+
+def test_unlimited_profile_moves_at_top_speed_without_overshoot() -> None:
+    """Without a profile the servo moves at its top speed and lands on the goal, no overshoot."""
+    servo, clock = _servo_on_clock(1000)
+    top = min(XL330["velocity_limit"].default or 0, 445) * 0.229 * 4096 / 60.0
+    servo.write(A["torque_enable"], b"\x01", 0.0)
+    servo.write(A["goal_position"], (3000).to_bytes(4, "little"), 0.0)
+    positions = []
+    for k in range(1, 200):
+        clock.t = k * 0.01
+        positions.append(servo.present_position)
+    assert positions[0] == pytest.approx(1000 + top * 0.01, abs=2)
+    assert max(positions) == 3000 and positions[-1] == 3000
+    assert positions == sorted(positions)
+
+
+def test_stale_goal_jump_after_moving_by_hand() -> None:
+    """A horn moved by hand with torque off returns to the old goal when torque comes on."""
+    servo, clock = _servo_on_clock(2048)
+    servo.move_by_hand(2500)
+    assert servo.present_position == 2500 and servo.goal_position == 2048
+    servo.write(A["torque_enable"], b"\x01", clock.t)
+    clock.t = 5.0
+    assert servo.present_position == 2048
