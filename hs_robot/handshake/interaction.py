@@ -139,6 +139,7 @@ class HandshakeInteraction(Interaction):
             self.arbiter.join(name)
         self.outcome = "pending"
         self.plan: HandshakePlan | None = None
+        self._plan_cache: tuple[Any, HandshakePlan] | None = None
         self.shake_path: ShakePath | None = None
         self.elbow_distance: float | None = None
         self.elbows_at_contact: tuple[FloatArray, FloatArray] | None = None
@@ -154,9 +155,16 @@ class HandshakeInteraction(Interaction):
         self._p[character.name].character = character
 
     def feasibility(self) -> HandshakePlan:
-        """Plan the handshake from the current characters; raises InteractionError if none."""
+        """Plan the handshake from the current characters; raises InteractionError if none.
+
+        Planning solves IK for several candidate points (milliseconds), so a plan is reused as
+        long as nothing it depends on (mountings, scales, dominance) has changed.
+        """
         left, right = (self.characters[n] for n in self.names)
-        return plan_handshake(left, right, self.params)
+        key = tuple((ch.name, ch.arm.description, ch.dominance) for ch in (left, right))
+        if self._plan_cache is None or self._plan_cache[0] != key:
+            self._plan_cache = (key, plan_handshake(left, right, self.params))
+        return self._plan_cache[1]
 
     # --- Interaction ----------------------------------------------------------------------------
     def update(self, t: float, q: Mapping[str, FloatArray]) -> dict[str, HandTarget]:
