@@ -30,9 +30,13 @@ class ShakePath(MotionPath):
 
     It holds the contact for ``hold_before`` seconds, travels ``shakes`` full up-down cycles of
     the shake vector at ``frequency`` Hz centred on the contact (up first), returns to the contact
-    and holds it for ``hold_after`` seconds. Each half stroke is a minimum-jerk segment between the
+    and holds it for ``hold_after`` seconds. Each half stroke goes from rest to rest between the
     two extremes, so the hands stop at the top and bottom as real shakes do and the travel between
     lowest and highest point is exactly the shake vector's length.
+
+    Each stroke is a half cosine: the middle strokes join into one sinusoid, and its peak speed
+    (pi x travel x frequency) is 16 % below a minimum-jerk stroke's, which matters because the
+    shake is what comes closest to the servos' speed limits.
     """
 
     def __init__(self, contact: npt.ArrayLike, shake: npt.ArrayLike, shakes: int,
@@ -65,7 +69,7 @@ class ShakePath(MotionPath):
         for i, (t0, d) in enumerate(zip(self._starts, self._durations)):
             if t < t0 + d:
                 a, b = self._levels[i], self._levels[i + 1]
-                return a + (b - a) * min_jerk((t - t0) / d)
+                return a + (b - a) * 0.5 * (1.0 - math.cos(math.pi * (t - t0) / d))
         return 0.0
 
     def sample(self, t: float) -> FloatArray:
@@ -78,6 +82,8 @@ class PartialAnimation:
 
     Position follows ``path``; the palm normal and finger direction blend from ``start`` to
     ``end`` orientation with the same minimum-jerk timing (or stay fixed when they are equal).
+    With ``free_finger`` only the palm normal is imposed: the palm stays vertical while the hand
+    may pitch, as a wrist does in a real shake (and the wrist need not counter-rotate at speed).
     ``offset`` is added to every sampled position (the palm offset when following the shared
     contact path).
     """
@@ -89,9 +95,11 @@ class PartialAnimation:
         end_orientation: tuple[FloatArray, FloatArray] | None = None,
         offset: npt.ArrayLike | None = None,
         label: str = "",
+        free_finger: bool = False,
     ) -> None:
         self.path = path
         self.label = label
+        self.free_finger = free_finger
         self._n0, self._f0 = (np.asarray(v, dtype=np.float64) for v in start_orientation)
         if end_orientation is None:
             self._n1, self._f1 = self._n0, self._f0
@@ -130,7 +138,7 @@ class PartialAnimation:
         if self._offset is not None:
             p = p + self._offset
         n, f = self.orientation(t)
-        return HandTarget(position=p, normal=n, finger=f)
+        return HandTarget(position=p, normal=n, finger=None if self.free_finger else f)
 
 
 def line(start: npt.ArrayLike, end: npt.ArrayLike, duration: float) -> SplinePath:

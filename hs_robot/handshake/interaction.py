@@ -311,7 +311,8 @@ class HandshakeInteraction(Interaction):
         tgt = grip_target(p.character.arm, path.contact)
         assert tgt.normal is not None and tgt.finger is not None
         return PartialAnimation(path, (tgt.normal, tgt.finger),
-                                offset=tgt.position - path.contact, label="shake")
+                                offset=tgt.position - path.contact, label="shake",
+                                free_finger=True)
 
     def _to_neutral(self, p: _Participant, duration: float, label: str) -> PartialAnimation:
         start, orient = self._current(p)
