@@ -23,7 +23,7 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "emulate",
         help="emulate the configured Dynamixel servos on pseudo-terminals",
-        description=__doc__,
+        description=(__doc__ or "").replace("``", "`"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--config", metavar="F", help="firmware config (default: the two-bus Koch "
