@@ -158,8 +158,8 @@ def test_full_handshake_on_the_twin_grips_and_view_without_display_continues(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
     """`hs-robot handshake --backend mujoco --view` with no display warns once, runs the whole
-    handshake headless, and the report shows the palms touching through the shake and the arms
-    otherwise apart."""
+    handshake headless, and the report shows the palms touching through the shake (within the
+    touch tolerance, never pressed deep into each other) and the arms otherwise apart."""
     from hs_robot.cli import main
 
     monkeypatch.delenv("DISPLAY", raising=False)
@@ -176,8 +176,10 @@ def test_full_handshake_on_the_twin_grips_and_view_without_display_continues(
     grip = r["grip"]
     assert grip["shake_frames"] > 0
     assert grip["contact_fraction"] >= 0.8
-    assert grip["normal_force_n"]["mean"] > 0.0
-    assert grip["normal_force_n"]["max"] >= grip["normal_force_n"]["mean"]
+    assert 0.0 <= grip["normal_force_n"]["mean"] <= grip["normal_force_n"]["max"]
+    gap = grip["palm_gap_mm"]
+    assert -2.0 < gap["min"] <= gap["mean"] <= gap["max"]
+    assert gap["mean"] < grip["touch_tolerance_mm"]
     assert r["min_link_distance_mm"] > 0.0
     assert r["realtime_factor"] > 1.0
     assert r["twin"]["arm_contact_frames"] == 0

@@ -156,9 +156,9 @@ def test_adjacent_links_never_collide() -> None:
             assert pair not in adjacent
 
 
-def test_palms_touch_at_the_planned_grip() -> None:
-    """At the handshake's grip pose the rigid palms meet (gap ≈ 0) and MuJoCo reports contact;
-    pulling one arm back by more than the two pads ends the contact."""
+def test_palms_meet_at_the_planned_grip() -> None:
+    """At the handshake's grip pose the rigid palm surfaces meet (gap ≈ 0), they are the only
+    bodies in contact, and pulling one hand back by 2 mm opens the grip."""
     from hs_robot.handshake.model import grip_target, solve_reach
 
     arms = default_arms()
@@ -172,17 +172,15 @@ def test_palms_touch_at_the_planned_grip() -> None:
     mujoco.mj_forward(m, d)
     gl, gr = m.geom("left/palm").id, m.geom("right/palm").id
     assert abs(mujoco.mj_geomDistance(m, d, gl, gr, 1.0, None)) < 2e-4
-    pairs = {frozenset((int(d.contact.geom1[i]), int(d.contact.geom2[i])))
-             for i in range(d.ncon)}
-    assert pairs == {frozenset((gl, gr))}
-    pads = 2 * TwinConfig.default().palm_pad.thickness
-    assert m.geom_margin[gl] + m.geom_margin[gr] == pytest.approx(pads)
-    # Move the right grip back along its palm normal (+y for the left palm) by pads + 2 mm.
+    touching = {frozenset((int(d.contact.geom1[i]), int(d.contact.geom2[i])))
+                for i in range(d.ncon) if d.contact.dist[i] < 1e-3}
+    assert touching <= {frozenset((gl, gr))}
     right = arms["right"]
-    q, _ = solve_reach(right, grip_target(right, contact + np.array([0.0, pads + 0.002, 0.0])))
+    q, _ = solve_reach(right, grip_target(right, contact + np.array([0.0, 0.002, 0.0])))
     _set(m, d, "right", right, q)
     mujoco.mj_forward(m, d)
-    assert d.ncon == 0
+    assert 0.001 < mujoco.mj_geomDistance(m, d, gl, gr, 1.0, None) <= 0.002 + 2e-4
+    assert not any(d.contact.dist[i] < 0 for i in range(d.ncon))
 
 
 def test_actuators_follow_the_servo_data() -> None:
@@ -198,7 +196,8 @@ def test_actuators_follow_the_servo_data() -> None:
                 * servo.stall_torque
             assert act.gainprm[0] == pytest.approx(kp, rel=1e-8)
             assert act.biasprm[1] == pytest.approx(-kp, rel=1e-8)
-            assert act.biasprm[2] < 0  # velocity damping from damping_ratio
+            assert act.biasprm[2] == pytest.approx(-(servo.velocity_lag * kp - servo.damping))
+            assert act.biasprm[2] < 0
             assert np.allclose(act.forcerange, [-servo.stall_torque, servo.stall_torque])
             dof = m.jnt_dofadr[m.joint(f"{n}/{j}").id]
             assert m.dof_damping[dof] == pytest.approx(

@@ -48,7 +48,9 @@ class ServoSpec:
         friction_loss: Coulomb friction [N·m].
         viscous_friction: [N·m·s/rad], on top of the back-EMF damping.
         position_p_gain: firmware Position P Gain [firmware units].
-        damping_ratio: closed-loop damping ratio that sets kv [-].
+        velocity_lag: how far [s] the joint trails a goal moving at constant speed; it sets the
+            derivative gain (see :attr:`kv`). One lag for every joint keeps a lagging hand on its
+            path instead of cutting corners.
     """
 
     name: str
@@ -61,7 +63,13 @@ class ServoSpec:
     friction_loss: float
     viscous_friction: float
     position_p_gain: float
-    damping_ratio: float
+    velocity_lag: float
+
+    def __post_init__(self) -> None:
+        if self.kv < 0.0:
+            raise ConfigError(f"servo {self.name}", "velocity_lag",
+                              f"must be at least damping / kp = {self.damping / self.kp:.4g} s, "
+                              f"got {self.velocity_lag:g}")
 
     @property
     def kp(self) -> float:
@@ -74,19 +82,29 @@ class ServoSpec:
         """Joint damping [N·m·s/rad]: back-EMF slope of the torque-speed line plus viscous."""
         return self.stall_torque / self.no_load_speed + self.viscous_friction
 
+    @property
+    def kv(self) -> float:
+        """Derivative gain [N·m·s/rad] (the firmware's D term, acting on the joint velocity).
+
+        At constant goal speed v the servo trails by e with kp e = (kv + damping) v, so
+        kv = velocity_lag × kp − damping gives a lag of ``velocity_lag`` seconds.
+        """
+        return self.velocity_lag * self.kp - self.damping
+
 
 @dataclass(frozen=True)
-class PalmPad:
-    """The compliant skin on each palm: contact begins ``thickness`` before the rigid surfaces
-    meet (MuJoCo contact margin) and pushes back like a spring-damper.
+class PalmContact:
+    """How the two palms meet.
 
     Attributes:
-        thickness: pad thickness at scale 1 [m] (scales with the arm).
-        stiffness: [N/m].
+        touch_tolerance: palms whose surfaces are closer than this count as touching, at scale
+            1 [m] (it scales with the arm); they push on each other only where they
+            interpenetrate.
+        stiffness: contact stiffness of the palm skin [N/m].
         damping: [N·s/m].
     """
 
-    thickness: float
+    touch_tolerance: float
     stiffness: float
     damping: float
 
@@ -103,7 +121,7 @@ class TwinConfig:
         servos: servo name -> spec.
         link_masses: joint name -> mass [kg] of the printed link moved by that joint, scale 1.
         gripper_hold: gripper angle held throughout [rad].
-        palm_pad: the palms' compliant skin.
+        palm: how the palms meet.
     """
 
     timestep: float
@@ -113,7 +131,7 @@ class TwinConfig:
     servos: Mapping[str, ServoSpec]
     link_masses: Mapping[str, float]
     gripper_hold: float
-    palm_pad: PalmPad
+    palm: PalmContact
 
     def servo_for(self, joint: str) -> ServoSpec:
         return self.servos[self.joint_servos[joint]]
@@ -144,7 +162,7 @@ def _servo(raw: Any, src: str, name: str) -> ServoSpec:
         viscous_friction=get_float(raw, "viscous_friction", src, p, lo=0.0, hi=100.0),
         position_p_gain=get_float(raw, "position_p_gain", src, p, lo=0.0, hi=16383.0,
                                   lo_open=True),
-        damping_ratio=get_float(raw, "damping_ratio", src, p, lo=0.0, hi=10.0),
+        velocity_lag=get_float(raw, "velocity_lag", src, p, lo=0.0, hi=1.0, lo_open=True),
     )
 
 
@@ -183,13 +201,13 @@ def load_twin_config(path: str | Path) -> TwinConfig:
         joint: get_float(links, joint, src, "links.", lo=0.0, hi=100.0, lo_open=True)
         for joint in (*JOINT_NAMES, GRIPPER)
     }
-    pad = data.get("palm_pad")
-    if not isinstance(pad, Mapping):
-        raise ConfigError(src, "palm_pad", "must be a table")
-    palm_pad = PalmPad(
-        thickness=get_float(pad, "thickness", src, "palm_pad.", lo=0.0, hi=0.05),
-        stiffness=get_float(pad, "stiffness", src, "palm_pad.", lo=0.0, hi=1e6, lo_open=True),
-        damping=get_float(pad, "damping", src, "palm_pad.", lo=0.0, hi=1e4, lo_open=True),
+    raw_palm = data.get("palm")
+    if not isinstance(raw_palm, Mapping):
+        raise ConfigError(src, "palm", "must be a table")
+    palm = PalmContact(
+        touch_tolerance=get_float(raw_palm, "touch_tolerance", src, "palm.", lo=0.0, hi=0.05),
+        stiffness=get_float(raw_palm, "stiffness", src, "palm.", lo=0.0, hi=1e6, lo_open=True),
+        damping=get_float(raw_palm, "damping", src, "palm.", lo=0.0, hi=1e4, lo_open=True),
     )
     return TwinConfig(
         timestep=get_float(phys, "timestep", src, "physics.", lo=1e-5, hi=0.002),
@@ -200,5 +218,5 @@ def load_twin_config(path: str | Path) -> TwinConfig:
         link_masses=link_masses,
         gripper_hold=get_float(links, "gripper_hold", src, "links.", lo=-2 * math.pi,
                                hi=2 * math.pi),
-        palm_pad=palm_pad,
+        palm=palm,
     )

@@ -140,6 +140,9 @@ class MujocoBackend(Backend):
                 hand.add(g)
         self._palm = {n: int(m.geom(f"{n}/palm").id) for n in self.arms}
         self._palm_pair = frozenset(self._palm.values()) if len(self.arms) == 2 else frozenset()
+        self._palm_ids = tuple(self._palm.values())
+        scale = float(np.mean([a.scale for a in self.arms.values()]))
+        self._touch_tolerance = self.config.palm.touch_tolerance * scale
         names = list(self.arms)
         # Closest approach between arms: every cross-arm pair except hand against hand.
         self._distance_pairs = [
@@ -172,7 +175,9 @@ class MujocoBackend(Backend):
         self._frames = 0
         self._shake_frames = 0
         self._touch_frames = 0
+        self._press_frames = 0
         self._forces: list[float] = []
+        self._gaps: list[float] = []
         self._min_distance = math.inf
         self._arm_contact_frames = 0
         self._self_contact_frames = 0
@@ -252,19 +257,20 @@ class MujocoBackend(Backend):
             return
         self._frames += 1
         m, d = self.model, self.data
-        touching = False
         force = 0.0
-        arm_contact = self_contact = False
+        pressing = arm_contact = self_contact = False
         f6 = np.zeros(6)
         geom_arm = self._arm_of_geom
         for i in range(d.ncon):
             c = d.contact[i]
+            if c.dist >= 0.0:
+                continue  # reported near miss (box-box pairs), not a contact
             g1, g2 = int(c.geom1), int(c.geom2)
             a1, a2 = geom_arm.get(g1), geom_arm.get(g2)
             if a1 is None or a2 is None:
                 continue  # against the floor
             if frozenset((g1, g2)) == self._palm_pair:
-                touching = True
+                pressing = True
                 mujoco.mj_contactForce(m, d, i, f6)
                 force += float(f6[0])
             elif a1 != a2:
@@ -275,9 +281,14 @@ class MujocoBackend(Backend):
         self._self_contact_frames += self_contact
         if SHAKE_TAG in tags:
             self._shake_frames += 1
-            if touching:
-                self._touch_frames += 1
-                self._forces.append(force)
+            if self._palm_pair:
+                ga, gb = self._palm_ids
+                gap = mujoco.mj_geomDistance(m, d, ga, gb, _DISTANCE_CAP, None)
+                self._gaps.append(gap)
+                if gap <= self._touch_tolerance:
+                    self._touch_frames += 1
+                    self._forces.append(force)
+            self._press_frames += pressing
         dmin = self._min_distance
         for a, b in self._distance_pairs:
             dist = mujoco.mj_geomDistance(m, d, a, b, _DISTANCE_CAP, None)
@@ -286,18 +297,35 @@ class MujocoBackend(Backend):
         self._min_distance = dmin
 
     def report(self) -> dict[str, Any]:
-        """Grip, clearance and speed figures for the run report (see the module docstring)."""
+        """Grip, clearance and speed figures for the run report.
+
+        ``grip``: over the frames tagged ``shake``, the share in which the palms touch (rigid
+        surfaces within the touch tolerance) and press (interpenetrate, so the skin pushes), the
+        normal force [N] over the touching frames, and the palm gap [mm] (negative: pressed in).
+        ``min_link_distance_mm``: closest approach over the run between the two arms, hands
+        (everything beyond the wrist-flex joint) against hands excepted. ``realtime_factor``:
+        simulated time per wall-clock second from ``connect`` to the last ``advance``, controllers
+        and bridge included.
+        """
         wall = ((self._wall_last or 0.0) - (self._wall_start or 0.0)) if self._wall_last else 0.0
         forces = np.array(self._forces)
+        gaps = np.array(self._gaps) * 1e3
+        n = self._shake_frames
         return {
             "grip": {
-                "contact_fraction": (self._touch_frames / self._shake_frames
-                                     if self._shake_frames else None),
+                "contact_fraction": self._touch_frames / n if n else None,
+                "pressing_fraction": self._press_frames / n if n else None,
                 "normal_force_n": {
                     "mean": float(forces.mean()) if forces.size else None,
                     "max": float(forces.max()) if forces.size else None,
                 },
-                "shake_frames": self._shake_frames,
+                "palm_gap_mm": {
+                    "mean": float(gaps.mean()) if gaps.size else None,
+                    "min": float(gaps.min()) if gaps.size else None,
+                    "max": float(gaps.max()) if gaps.size else None,
+                },
+                "touch_tolerance_mm": self._touch_tolerance * 1e3,
+                "shake_frames": n,
             },
             "min_link_distance_mm": (self._min_distance * 1e3
                                      if math.isfinite(self._min_distance) else None),

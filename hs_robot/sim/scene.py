@@ -37,8 +37,8 @@ DEFAULT_SEPARATION = 0.40
 DEFAULT_FILE_NAME = "two_arm_default.xml"
 
 # Link radii at scale 1 [m], chosen to look like the Koch's printed links. The wrist links are
-# capped below half a palm thickness minus the palm pad, so that in a grip the other hand's palm
-# (which overlaps them along the finger axis) cannot touch them.
+# capped below half a palm thickness minus the touch tolerance, so that in a grip the other
+# hand's palm (which overlaps them along the finger axis) stays clear of them.
 _BASE_RADIUS = 0.035
 _LINK_RADII = {
     "shoulder_pan": 0.022,
@@ -184,7 +184,7 @@ def _arm_body(x: _Xml, name: str, arm: ArmModel, cfg: TwinConfig, colours: tuple
         if j.name in _WRIST_LINKS:
             # Keep the wrist behind the reach of the other hand's palm pad during a grip.
             h = d.hand
-            radius = min(radius, 0.8 * (h.palm_thickness / 2 - cfg.palm_pad.thickness) * s)
+            radius = min(radius, 0.8 * (h.palm_thickness / 2 - cfg.palm.touch_tolerance) * s)
         mass = cfg.link_masses[j.name] * s**3
         if i + 1 < len(joints):
             end = _scaled(joints[i + 1].origin, s)
@@ -212,10 +212,10 @@ def _hand(x: _Xml, p: str, arm: ArmModel, cfg: TwinConfig, radius: float, mass: 
     if math.dist((0, 0, 0), palm_start) > 1e-9:
         x.add(f'<geom name="{p}wrist_roll_link" type="capsule" fromto="0 0 0 {_v(palm_start)}" '
               f'size="{_f(radius)}" mass="{_f(0.1 * mass)}" rgba="{link_rgba}"/>')
-    pad = cfg.palm_pad
+    pc = cfg.palm
     x.add(f'<geom name="{p}palm" class="palm" type="box" pos="{_v(anchor)}" quat="{_v(quat)}" '
-          f'size="{_v(half)}" mass="{_f(0.9 * mass)}" margin="{_f(pad.thickness * s)}" '
-          f'solref="{_f(-pad.stiffness)} {_f(-pad.damping)}" rgba="{palm_rgba}"/>')
+          f'size="{_v(half)}" mass="{_f(0.9 * mass)}" '
+          f'solref="{_f(-pc.stiffness)} {_f(-pc.damping)}" rgba="{palm_rgba}"/>')
     x.add(f'<site name="{p}hand" pos="{_v(anchor)}" size="{_f(0.006 * s)}" rgba="1 0 0 1"/>')
     g = d.gripper
     servo = cfg.servo_for(GRIPPER)
@@ -298,12 +298,12 @@ def scene_xml(arms: Mapping[str, ArmModel], config: TwinConfig | None = None) ->
         d = arm.description
         for j, q in zip(d.joints, d.home):
             servo = cfg.servo_for(j.name)
-            x.add(_position(f"{name}/{j.name}", servo.kp, servo.damping_ratio,
-                            servo.stall_torque, j.lower, j.upper))
+            x.add(_position(f"{name}/{j.name}", servo.kp, servo.kv, servo.stall_torque,
+                            j.lower, j.upper))
             qpos.append(q)
         servo = cfg.servo_for(GRIPPER)
         g = d.gripper
-        x.add(_position(f"{name}/{GRIPPER}", servo.kp, servo.damping_ratio, servo.stall_torque,
+        x.add(_position(f"{name}/{GRIPPER}", servo.kp, servo.kv, servo.stall_torque,
                         g.lower, g.upper))
         qpos.append(min(max(cfg.gripper_hold, g.lower), g.upper))
     x.close("actuator")
@@ -314,8 +314,8 @@ def scene_xml(arms: Mapping[str, ArmModel], config: TwinConfig | None = None) ->
     return "\n".join(x.lines) + "\n"
 
 
-def _position(name: str, kp: float, ratio: float, torque: float, lo: float, hi: float) -> str:
-    return (f'<position name="{name}" joint="{name}" kp="{_f(kp)}" dampratio="{_f(ratio)}" '
+def _position(name: str, kp: float, kv: float, torque: float, lo: float, hi: float) -> str:
+    return (f'<position name="{name}" joint="{name}" kp="{_f(kp)}" kv="{_f(kv)}" '
             f'forcerange="{_f(-torque)} {_f(torque)}" ctrlrange="{_f(lo)} {_f(hi)}"/>')
 
 
