@@ -40,7 +40,7 @@ Vec3 = tuple[float, float, float]
 STALL_RATIO = 1e-3
 
 
-# --- configuration -----------------------------------------------------------------------------
+# --- configuration -------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SolverConfig:
     """Parameters every controller shares.
@@ -84,7 +84,7 @@ def build_config(cls: type[C], config: C | None, params: Mapping[str, Any], sour
     return replace(base, **params) if params else base
 
 
-# --- float vector helpers ----------------------------------------------------------------------
+# --- float vector helpers ------------------------------------------------------------------------
 def cross(a: Vec3, b: Vec3) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
@@ -269,6 +269,23 @@ def at_rest(frame: Frame, q: Sequence[float]) -> bool:
     return True
 
 
+def inside_reach(arm: ArmModel, target: Vec3, margin: float) -> Vec3:
+    """``target``, or if it lies beyond the reach sphere the sphere's nearest point, pulled
+    ``margin`` [fraction of the reach] inside. Unchanged when the shoulder moves with the joints
+    (no fixed sphere).
+    """
+    shoulder = _fixed_shoulder(arm)
+    if shoulder is None:
+        return target
+    dx, dy, dz = target[0] - shoulder[0], target[1] - shoulder[1], target[2] - shoulder[2]
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+    r = arm.reach * (1.0 - margin)
+    if d <= r:
+        return target
+    k = r / d
+    return (shoulder[0] + dx * k, shoulder[1] + dy * k, shoulder[2] + dz * k)
+
+
 _SHOULDER_CACHE: dict[int, tuple[Vec3 | None, ArmModel]] = {}
 
 
@@ -345,7 +362,7 @@ class Predictor:
         self._dt = frame.dt
 
 
-# --- tasks as arrays (orientation paths) --------------------------------------------------------
+# --- tasks as arrays (orientation paths) ---------------------------------------------------------
 def position_task(chain: Chain, target: Vec3) -> tuple[FloatArray, FloatArray]:
     """(3, n) hand-point Jacobian [m/rad] and (3,) position error target - hand [m]."""
     pos = np.array(chain.positions)  # (n, 3)

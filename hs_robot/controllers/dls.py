@@ -55,6 +55,9 @@ class DLSConfig(cm.SolverConfig):
         orientation_clamp: largest hand-direction error followed in one step (unit vectors'
             difference, 0.5 is about 29 degrees).
         predict: warm-start each frame from the last joint increment while the target moves.
+        reach_margin: a target beyond the reach sphere is replaced by the sphere's nearest
+            point pulled this fraction of the reach inside (the arm then stops just short of
+            stretched, away from the singularity).
     """
 
     iterations: int = 1
@@ -65,6 +68,7 @@ class DLSConfig(cm.SolverConfig):
     orientation_damping: float = 0.1
     orientation_clamp: float = 0.5
     predict: bool = False
+    reach_margin: float = 0.005
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -78,6 +82,7 @@ class DLSConfig(cm.SolverConfig):
                     lo_open=True)
         check_float(self.orientation_clamp, src, "orientation_clamp", lo=0.0, hi=2.0,
                     lo_open=True)
+        check_float(self.reach_margin, src, "reach_margin", lo=0.0, hi=0.5)
         if not isinstance(self.predict, bool):
             raise cm.ConfigError(src, "predict", f"must be true or false, got {self.predict!r}")
 
@@ -139,16 +144,20 @@ class DampedLeastSquaresController(Controller):
         self._predictor.update(frame)
         return result
 
-    # --- position only: plain floats ----------------------------------------------------------
+    # --- position only: plain floats -------------------------------------------------------------
     def _solve_position(self, frame: cm.Frame, q: list[float]) -> tuple[list[float], Chain, int]:
         """Float-only iterations; returns (q, forward kinematics at q, iterations)."""
         cfg = self.config
         chain_of = self.arm.chain
-        tx, ty, tz = frame.position
+        # Aim just inside the reach sphere: Gauss-Newton steps toward a point beyond the
+        # stretched-arm singularity overshoot it back and forth.
+        tx, ty, tz = cm.inside_reach(self.arm, frame.position, cfg.reach_margin)
         lo, hi = frame.lo, frame.hi
         tol2 = cfg.tolerance_m * cfg.tolerance_m
         dmax = cfg.error_clamp_reach * self.arm.reach
         n = len(q)
+        joints = cm.joint_order(self.arm, False)  # the joints that can move the hand
+        moving = frozenset(joints)
         its = 0
         while True:
             c = chain_of(q)
@@ -160,11 +169,13 @@ class DampedLeastSquaresController(Controller):
             if e2 > dmax * dmax:
                 k = dmax / math.sqrt(e2)
                 ex, ey, ez = ex * k, ey * k, ez * k
-            cols: list[cm.Vec3] = []
-            for (px, py, pz), (wx, wy, wz) in zip(c.positions, c.axes):
+            cols: list[cm.Vec3] = [(0.0, 0.0, 0.0)] * n
+            for i in joints:
+                px, py, pz = c.positions[i]
+                wx, wy, wz = c.axes[i]
                 rx, ry, rz = hx - px, hy - py, hz - pz
-                cols.append((wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx))
-            free = [True] * n
+                cols[i] = (wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx)
+            free = [i in moving for i in range(n)]
             dq = [0.0] * n
             rx, ry, rz = ex, ey, ez  # error left for the free joints
             # Clamping loop: at most one pass per joint that can hit its bound.
@@ -230,7 +241,7 @@ class DampedLeastSquaresController(Controller):
             (c02 * ex + c12 * ey + c22 * ez) * inv,
         )
 
-    # --- with orientation: numpy, task priority -----------------------------------------------
+    # --- with orientation: numpy, task priority --------------------------------------------------
     def _solve_oriented(self, frame: cm.Frame, q0: list[float]) -> tuple[list[float], int]:
         """Position task first, orientation in its null space (numpy)."""
         cfg = self.config
@@ -240,10 +251,11 @@ class DampedLeastSquaresController(Controller):
         hi = np.array(frame.hi)
         dmax = cfg.error_clamp_reach * arm.reach
         mu2 = cfg.orientation_damping ** 2
+        aim = cm.inside_reach(arm, frame.position, cfg.reach_margin)
         its = 0
         while its < cfg.iterations:
             c = arm.chain(q.tolist())
-            j1, e1 = cm.position_task(c, frame.position)
+            j1, e1 = cm.position_task(c, aim)
             j2, e2 = cm.orientation_task(arm, c, frame.normal, frame.finger)
             if max(float(np.linalg.norm(e1)), float(np.linalg.norm(e2)) * arm.reach
                    ) <= cfg.tolerance_m:

@@ -101,6 +101,9 @@ class JacobianTransposeController(Controller):
         tol2 = cfg.tolerance_m * cfg.tolerance_m
         dmax = cfg.error_clamp_reach * self.arm.reach
         n = len(q)
+        # Joints that cannot move the hand (a roll about it) are left out: their gradient is
+        # round-off, which Buss's step would amplify at a stall.
+        joints = cm.joint_order(self.arm, False)
         its = 0
         while True:
             c = chain_of(q)
@@ -114,7 +117,9 @@ class JacobianTransposeController(Controller):
                 ex, ey, ez = ex * k, ey * k, ez * k
             g = [0.0] * n
             vx = vy = vz = 0.0
-            for i, ((px, py, pz), (wx, wy, wz)) in enumerate(zip(c.positions, c.axes)):
+            for i in joints:
+                px, py, pz = c.positions[i]
+                wx, wy, wz = c.axes[i]
                 rx, ry, rz = hx - px, hy - py, hz - pz
                 jx, jy, jz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
                 gi = jx * ex + jy * ey + jz * ez
