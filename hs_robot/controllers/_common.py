@@ -9,7 +9,7 @@ Every controller step has the same frame around its own solver:
    can actually do in one frame.
 2. The solver iterates in plain floats (numpy's per-call overhead dominates on 3-vectors).
 3. :func:`finish` passes the result through :func:`hs_robot.safety.limit_command` (the one shared
-   clamp) and judges reachability.
+   clamp; for an in-box iterate it changes nothing) and judges reachability.
 
 Also here: float vector helpers, the coordinate-wise sweep shared by CCD and the fuzzy
 controller (whose angular error is the CCD angle), the joint-space predictor that warm-starts
@@ -225,6 +225,11 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
            hand: Vec3 | None = None) -> StepResult:
     """Apply the shared safety clamp to the solver's result and judge reachability.
 
+    The target is flagged unreachable when it lies beyond the reach sphere (if the arm has a
+    fixed shoulder), or when the hand, more than ``reach_tolerance_m`` from it, has come to rest
+    (:func:`at_rest`) where no joint can bring it closer (:func:`stalled`). A hand still moving
+    toward a target inside the sphere is not judged yet.
+
     Args:
         q: the solver's final iterate [rad] (inside the frame's box).
         chain: forward kinematics at ``q`` if the solver has it, else None.
@@ -233,7 +238,7 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
     out = limit_command(q, frame.q_in, arm.limits, arm.max_speed, frame.dt).q
     out.setflags(write=False)
     qo: list[float] = out.tolist()
-    if qo != list(q):
+    if qo != (q if isinstance(q, list) else list(q)):
         # Only round-off can get here (iterates stay in the box); recompute to stay exact.
         chain = arm.chain(qo)
     if chain is not None:
@@ -417,17 +422,20 @@ def sweep(arm: ArmModel, frame: Frame, q: list[float], joints: Sequence[int],
     oriented = want_n is not None or want_f is not None
     nrm, fng = arm.hand_rotation_axes(c.rotation) if oriented else (hand, hand)
     lo, hi = frame.lo, frame.hi
+    positions, axes = c.positions, c.axes
+    hx, hy, hz = hand
     moved = 0.0
     for i in joints:
-        px, py, pz = c.positions[i]
-        w = c.axes[i]
+        px, py, pz = positions[i]
+        w = axes[i]
         wx, wy, wz = w
-        ux, uy, uz = hand[0] - px, hand[1] - py, hand[2] - pz
+        ux, uy, uz = hx - px, hy - py, hz - pz
         vx, vy, vz = tx - px, ty - py, tz - pz
         # The position pair, inline: this is the hot path.
-        s = vx * (wy * uz - wz * uy) + vy * (wz * ux - wx * uz) + vz * (wx * uy - wy * ux)
-        cc = (vx * ux + vy * uy + vz * uz
-              - (vx * wx + vy * wy + vz * wz) * (ux * wx + uy * wy + uz * wz))
+        wux, wuy, wuz = wy * uz - wz * uy, wz * ux - wx * uz, wx * uy - wy * ux  # w x u
+        wu = ux * wx + uy * wy + uz * wz
+        s = vx * wux + vy * wuy + vz * wuz
+        cc = vx * ux + vy * uy + vz * uz - (vx * wx + vy * wy + vz * wz) * wu
         if oriented and i in wrist:
             for want, now in ((want_n, nrm), (want_f, fng)):
                 if want is not None:
@@ -446,14 +454,17 @@ def sweep(arm: ArmModel, frame: Frame, q: list[float], joints: Sequence[int],
         q[i] = x
         cs = math.cos(theta)
         sn = math.sin(theta)
-        r = rotate((ux, uy, uz), w, cs, sn)
-        hand = (px + r[0], py + r[1], pz + r[2])
+        # Rodrigues: u' = u cos + (w x u) sin + w (w . u)(1 - cos), inline.
+        k = wu * (1.0 - cs)
+        hx = px + ux * cs + wux * sn + wx * k
+        hy = py + uy * cs + wuy * sn + wy * k
+        hz = pz + uz * cs + wuz * sn + wz * k
         if oriented:
             nrm = rotate(nrm, w, cs, sn)
             fng = rotate(fng, w, cs, sn)
         if abs(theta) > moved:
             moved = abs(theta)
-    return hand, moved
+    return (hx, hy, hz), moved
 
 
 def null_space_projector(jac: FloatArray, tol: float) -> FloatArray:

@@ -222,7 +222,15 @@ class DampedLeastSquaresController(Controller):
                 a22 += jz * jz
         if not anyfree:
             return None
-        lam2 = self.damping(max(min_eigenvalue(a00, a01, a02, a11, a12, a22), 0.0))
+        # sigma_min^2 >= det / (trace / 2)^2 for a PSD 3x3 (the other two eigenvalues multiply to
+        # at most that): when the bound clears the threshold, skip the eigenvalue.
+        det0 = (a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
+                + a02 * (a01 * a12 - a11 * a02))
+        half_tr = 0.5 * (a00 + a11 + a22)
+        if det0 >= self._eps2 * half_tr * half_tr:
+            lam2 = self._lmin2
+        else:
+            lam2 = self.damping(max(min_eigenvalue(a00, a01, a02, a11, a12, a22), 0.0))
         a00 += lam2
         a11 += lam2
         a22 += lam2

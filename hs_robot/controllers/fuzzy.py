@@ -16,7 +16,7 @@ same error overshoot together). A joint never turns past the angle that would al
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -78,6 +78,24 @@ class FuzzyController(Controller):
         self._eps = 1e-12 * arm.reach * arm.reach
         self._speed: list[float] = (arm.max_speed * self.config.speed_scale).tolist()
         self._inv_range = 1.0 / self.config.input_range_rad
+        self._cached_h = -1.0
+        self._cached_step: Callable[[int, float], float] = lambda i, theta: theta
+
+    def _step_for(self, h: float) -> Callable[[int, float], float]:
+        """The per-joint step rule for a substep of ``h`` seconds (cached for the last h)."""
+        if self._cached_h != h:
+            curve = self.curve
+            inv_range = self._inv_range
+            gains = [v * h for v in self._speed]  # rad per unit normalised speed
+
+            def step(i: int, theta: float) -> float:
+                # theta is the CCD angle; the angular error is -theta. Never turn past alignment.
+                d = curve(-theta * inv_range) * gains[i]
+                return d if abs(d) < abs(theta) else theta
+
+            self._cached_h = h
+            self._cached_step = step
+        return self._cached_step
 
     def speed(self, alpha: float) -> float:
         """Normalised speed in [-1, 1] for an angular error ``alpha`` [rad]."""
@@ -91,16 +109,7 @@ class FuzzyController(Controller):
         oriented = frame.normal is not None or frame.finger is not None
         joints = cm.joint_order(self.arm, oriented)
         wo = cfg.orientation_weight_m ** 2
-        h = frame.dt / cfg.substeps
-        curve = self.curve
-        inv_range = self._inv_range
-        gains = [v * h for v in self._speed]  # rad per unit normalised speed, this substep
-
-        def step(i: int, theta: float) -> float:
-            # theta is the CCD angle; the angular error is -theta. Never turn past alignment.
-            d = curve(-theta * inv_range) * gains[i]
-            return d if abs(d) < abs(theta) else theta
-
+        step = self._step_for(frame.dt / cfg.substeps)
         qs = list(frame.q)
         hand: cm.Vec3 = (0.0, 0.0, 0.0)
         for _ in range(cfg.substeps):
