@@ -22,7 +22,7 @@
     </default>
   </default>
   <worldbody>
-    <light name="sun" pos="0 -0.3 1.5" dir="0 0.2 -1" directional="true" diffuse="0.6 0.6 0.6" castshadow="true"/>
+    <light name="sun" pos="0 -0.3 1.5" dir="0 0.2 -1" directional="true" diffuse="0.6 0.6 0.6" castshadow="false"/>
     <geom name="floor" type="plane" size="1.5 1.5 0.05" material="floor"/>
     <body name="left/base" pos="-0.2 0 0" quat="1 0 0 0">
       <geom name="left/base" type="cylinder" fromto="0 0 0 0 0 0.045" size="0.035" rgba="0.90 0.50 0.20 1"/>

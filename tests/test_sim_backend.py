@@ -183,3 +183,24 @@ def test_full_handshake_on_the_twin_grips_and_view_without_display_continues(
     assert r["min_link_distance_mm"] > 0.0
     assert r["realtime_factor"] > 1.0
     assert r["twin"]["arm_contact_frames"] == 0
+
+
+def test_bench_twin_writes_its_figures(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`hs-robot bench twin` runs the twin, times a 5 s video and reports every target."""
+    from hs_robot.bench import twin
+    from hs_robot.cli import main
+
+    out = tmp_path / "twin.json"
+    monkeypatch.setattr(twin, "BENCH_CONFIGS", (("jt", "jt"),))  # one configuration: short
+    assert main(["bench", "twin", "--repeats", "1", "--shakes", "1", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["schema"] == "hs_robot.bench.twin/1"
+    jt = data["configs"]["jt/jt"]
+    assert jt["outcome"] == "shook"
+    assert jt["twin"]["complete"]["mean"] > 0 and jt["mock"]["complete"]["mean"] > 0
+    assert data["video"]["frames"] == 150 and data["video"]["size_px"] == [640, 480]
+    assert set(data["targets_met"]) == {"realtime_factor", "render_seconds", "jt_complete_mean",
+                                        "contact_fraction", "min_link_distance"}
+    assert "targets:" in capsys.readouterr().out

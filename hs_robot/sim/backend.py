@@ -145,12 +145,13 @@ class MujocoBackend(Backend):
         self._touch_tolerance = self.config.palm.touch_tolerance * scale
         names = list(self.arms)
         # Closest approach between arms: every cross-arm pair except hand against hand.
-        self._distance_pairs = [
+        pairs = [
             (a, b)
             for i, n1 in enumerate(names) for n2 in names[i + 1:]
             for a in per_arm[n1] for b in per_arm[n2]
             if not (a in hand and b in hand)
         ]
+        self._distance_pairs = pairs
 
     def _video_options(self, options: Mapping[str, Any]) -> dict[str, Any] | None:
         path = options.get("video")
@@ -170,6 +171,8 @@ class MujocoBackend(Backend):
     def _reset_stats(self) -> None:
         self._sim_time = 0.0
         self._physics_wall = 0.0
+        self._busy = 0.0  # wall time spent inside this backend's methods [s]
+        self._advances = 0
         self._wall_start: float | None = None
         self._wall_last: float | None = None
         self._frames = 0
@@ -213,13 +216,17 @@ class MujocoBackend(Backend):
 
     def read_positions(self) -> dict[str, FloatArray]:
         self._require_connected()
+        t0 = time.perf_counter()
         q = self.data.qpos
-        return {name: q[adr].copy() for name, adr in self._qadr.items()}
+        out = {name: q[adr].copy() for name, adr in self._qadr.items()}
+        self._busy += time.perf_counter() - t0
+        return out
 
     def write_targets(self, targets: Mapping[str, FloatArray]) -> None:
         self._require_connected()
         if self.holding:
             raise TorqueDisabledError("mujoco: safe-stopped (holding); no further goals accepted")
+        t0 = time.perf_counter()
         for name, t in targets.items():
             arm = self.arms[name]
             v = np.asarray(t, dtype=np.float64).reshape(-1)
@@ -228,6 +235,7 @@ class MujocoBackend(Backend):
             if np.any(v < arm.limits[:, 0] - 1e-9) or np.any(v > arm.limits[:, 1] + 1e-9):
                 raise SafetyError(f"mujoco: goal for {name} outside joint limits: {v.tolist()}")
             self.data.ctrl[self._act[name]] = v
+        self._busy += time.perf_counter() - t0
 
     def advance(self, dt: float) -> None:
         """Integrate ``dt`` seconds in ceil(dt / timestep) equal steps."""
@@ -242,11 +250,14 @@ class MujocoBackend(Backend):
         t1 = time.perf_counter()
         self._physics_wall += t1 - t0
         self._substeps = n
+        self._advances += 1
         self._sim_time += dt
         if not np.isfinite(d.qpos).all():
             raise HardwareFaultError("mujoco: the simulation diverged (non-finite joint state)")
         if self._video is not None:
             self._record_state()
+        t2 = time.perf_counter()
+        self._busy += t2 - t0
         if self._viewer is not None:
             self._viewer.sync(self._sim_time)
         self._wall_last = time.perf_counter()
@@ -255,23 +266,25 @@ class MujocoBackend(Backend):
         """Gather the per-frame grip and clearance figures (after ``advance``)."""
         if not self.connected:
             return
+        t0 = time.perf_counter()
         self._frames += 1
         m, d = self.model, self.data
         force = 0.0
         pressing = arm_contact = self_contact = False
         f6 = np.zeros(6)
         geom_arm = self._arm_of_geom
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.dist >= 0.0:
-                continue  # reported near miss (box-box pairs), not a contact
-            g1, g2 = int(c.geom1), int(c.geom2)
+        # Only interpenetrating pairs are contacts; box-box pairs also report near misses.
+        ncon = d.ncon
+        touching = np.flatnonzero(d.contact.dist[:ncon] < 0.0) if ncon else ()
+        geoms = d.contact.geom
+        for i in touching:
+            g1, g2 = int(geoms[i, 0]), int(geoms[i, 1])
             a1, a2 = geom_arm.get(g1), geom_arm.get(g2)
             if a1 is None or a2 is None:
                 continue  # against the floor
             if frozenset((g1, g2)) == self._palm_pair:
                 pressing = True
-                mujoco.mj_contactForce(m, d, i, f6)
+                mujoco.mj_contactForce(m, d, int(i), f6)
                 force += float(f6[0])
             elif a1 != a2:
                 arm_contact = True
@@ -289,12 +302,17 @@ class MujocoBackend(Backend):
                     self._touch_frames += 1
                     self._forces.append(force)
             self._press_frames += pressing
+        # Closest approach; distmax = the running minimum lets MuJoCo skip pairs that are
+        # farther apart early.
         dmin = self._min_distance
+        cap = min(dmin, _DISTANCE_CAP)
+        distance = mujoco.mj_geomDistance
         for a, b in self._distance_pairs:
-            dist = mujoco.mj_geomDistance(m, d, a, b, _DISTANCE_CAP, None)
+            dist = distance(m, d, a, b, cap, None)
             if dist < dmin:
                 dmin = dist
         self._min_distance = dmin
+        self._busy += time.perf_counter() - t0
 
     def report(self) -> dict[str, Any]:
         """Grip, clearance and speed figures for the run report.
@@ -333,6 +351,10 @@ class MujocoBackend(Backend):
             "twin": {
                 "physics_realtime_factor": (self._sim_time / self._physics_wall
                                             if self._physics_wall > 0 else None),
+                "backend_realtime_factor": (self._sim_time / self._busy
+                                            if self._busy > 0 else None),
+                "backend_us_per_frame": (self._busy / self._advances * 1e6
+                                         if self._advances else None),
                 "physics_steps_per_frame": self._substeps,
                 "timestep_s": self.config.timestep,
                 "gravcomp": self.config.gravcomp,

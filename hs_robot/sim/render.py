@@ -55,7 +55,7 @@ def framing(arms: Mapping[str, ArmModel], aspect: float = 4 / 3, fovy_deg: float
 
     It looks at the centroid of the bases, raised to shoulder height, from the side of the line
     joining the first two bases (30° off the perpendicular, 18° down), far enough back that the
-    bases plus a margin of half a reach fit the horizontal field of view.
+    bases plus about half a reach on either side fit the horizontal field of view.
     """
     bases = np.array([a.base_position for a in arms.values()])
     centre = bases.mean(axis=0)
@@ -70,9 +70,12 @@ def framing(arms: Mapping[str, ArmModel], aspect: float = 4 / 3, fovy_deg: float
     # Camera forward direction: horizontal, perpendicular to the base line, turned 30° toward
     # the line's start (so the first arm is nearer the camera and the palms are not edge-on).
     azimuth = math.degrees(math.atan2(line[0], -line[1])) - 30.0
-    half_width = float(np.max(np.linalg.norm(bases[:, :2] - centre[:2], axis=1))) + 0.5 * reach
+    # Seen 30° off the perpendicular, the bases' spread shrinks by cos 30°; add most of a reach
+    # on each side for the arms themselves.
+    spread = float(np.max(np.linalg.norm(bases[:, :2] - centre[:2], axis=1)))
+    half_width = spread * math.cos(math.radians(30.0)) + 0.45 * reach
     hfov = 2.0 * math.atan(math.tan(math.radians(fovy_deg) / 2.0) * aspect)
-    distance = 1.05 * half_width / math.tan(hfov / 2.0) + 0.15 * reach
+    distance = half_width / math.tan(hfov / 2.0)
     return CameraView((float(centre[0]), float(centre[1]), height), distance, azimuth, -18.0)
 
 

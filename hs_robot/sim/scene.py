@@ -282,7 +282,7 @@ def scene_xml(arms: Mapping[str, ArmModel], config: TwinConfig | None = None) ->
     x.close("default")
     x.open("<worldbody>")
     x.add('<light name="sun" pos="0 -0.3 1.5" dir="0 0.2 -1" directional="true" '
-          'diffuse="0.6 0.6 0.6" castshadow="true"/>')
+          'diffuse="0.6 0.6 0.6" castshadow="false"/>')
     x.add('<geom name="floor" type="plane" size="1.5 1.5 0.05" material="floor"/>')
     for k, (name, arm) in enumerate(arms.items()):
         _arm_body(x, name, arm, cfg, _ARM_COLOURS[k % len(_ARM_COLOURS)])
