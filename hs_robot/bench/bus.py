@@ -89,9 +89,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "answers there instead of an in-process emulator")
     parser.add_argument("--seconds", default="3", help="measuring time [s], 0.1..600 (default 3)")
     parser.add_argument("--latency-ms", default="1",
-                        help="USB latency timer [ms]: modelled by the in-process emulator and "
-                        "assumed by the SDK (default 1); with --ports-file it is read from "
-                        "sysfs where possible")
+                        help="USB latency timer [ms] the in-process emulator models and the "
+                        "limit counts (default 1); with --ports-file the limit uses the "
+                        "adapter's timer read from sysfs, else this value")
     parser.add_argument("--sync-read", choices=("auto", "fast", "plain"), default="auto",
                         help="fast sync read where the firmware has it (auto), always, or never")
 
@@ -172,8 +172,6 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     arms = {name: ArmModel.default() for name in config.arms}
     with _ports(args, latency_ms) as (ports_file, emu):
         options: dict[str, Any] = {"fast_sync_read": fast}
-        if emu is not None or latency_ms != 1.0:
-            options["latency_timer_ms"] = max(latency_ms, 1.0)
         backend = DynamixelBackend(arms, config=args.config, ports_file=ports_file, **options)
         backend.connect()
         try:
@@ -205,10 +203,10 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     for name, st in stats.items():
         servos = [s for _, s in backend.config.servos_on_bus(name)
                   if s.id in st["servo_ids"]]
+        usb = st["usb_latency_timer_ms"]
+        lat_ms = float(usb) if emu is None and usb is not None else latency_ms
         lim = bus_limit(len(servos), int(st["baud"]), bool(st["fast_sync_read"]),
-                        sum(s.return_delay_s for s in servos),
-                        float(st["sdk_latency_timer_ms"]) / 1000.0
-                        if emu is None else latency_ms / 1000.0)
+                        sum(s.return_delay_s for s in servos), lat_ms / 1000.0)
         limits.append(lim)
         before = stats0[name]
         buses[name] = {

@@ -54,6 +54,7 @@ from hs_robot.dynamixel.bus import (
     DEFAULT_RETRIES,
     FTDI_DEFAULT_LATENCY_MS,
     DynamixelBus,
+    is_pseudo_terminal,
     latency_timer_advice,
     read_usb_latency_timer_ms,
 )
@@ -84,8 +85,11 @@ T = TypeVar("T")
 DEFAULT_HEALTH_PERIOD_S = 0.5
 #: What the Bus Watchdog register reads once it has expired.
 WATCHDOG_EXPIRED = 0xFF
-#: Latency the SDK is told to assume where the adapter's timer cannot be read [ms].
-ASSUMED_LATENCY_MS = 1.0
+#: Latency the SDK's timeouts assume where the adapter's timer cannot be read [ms] (its stock
+#: value, the FTDI factory setting).
+UNKNOWN_LATENCY_MS = float(FTDI_DEFAULT_LATENCY_MS)
+#: Latency the SDK's timeouts assume on a pseudo-terminal (the emulator) [ms].
+PTY_LATENCY_MS = 4.0
 _OPTIONS = ("seed", "retries", "health_period_s", "fast_sync_read", "latency_timer_ms",
             "gripper_positions", "sdk", "verify_eeprom")
 
@@ -180,7 +184,8 @@ class DynamixelBackend(Backend):
             (default 0.5; the internal poll waits twice that).
         fast_sync_read: True / False / None (default: where every servo's firmware has it).
         latency_timer_ms: the USB adapter's latency timer [ms] the SDK's timeouts assume
-            (default: read from Linux sysfs; 1 ms where it cannot be read, e.g. a pty).
+            (default: read from Linux sysfs; 4 ms on a pseudo-terminal, i.e. the emulator;
+            16 ms, the SDK's stock value, where it cannot be read).
         gripper_positions: arm name -> gripper angle [rad] to hold (default: where it is).
         verify_eeprom: check the EEPROM settings at connect (default True).
         seed: accepted and ignored (nothing here is random).
@@ -362,18 +367,34 @@ class DynamixelBackend(Backend):
         return None  # the gripper
 
     def _set_latency(self, workers: Mapping[str, _BusWorker]) -> None:
+        """Make the SDK's packet timeouts match the adapters' USB latency timers.
+
+        Linux exposes an FTDI adapter's timer in sysfs: at 16 ms (the factory value) a warning
+        says how to set 1 ms; at 1 ms the SDK's timeouts shrink to match, so a silent servo
+        costs ~5 ms per try instead of ~35 and every retry fits inside the Bus Watchdog. A
+        pseudo-terminal (the emulator) models 1 ms but answers from software on a possibly busy
+        host, so its timeouts assume 4 ms. Where the timer cannot be read (macOS, Windows) the
+        SDK's stock 16 ms stays. The assumption changes failure detection only, never the loop.
+        """
         assumed = []
         for w in workers.values():
             w.latency_ms = read_usb_latency_timer_ms(w.bus.port_name)
             if w.latency_ms is not None and w.latency_ms >= FTDI_DEFAULT_LATENCY_MS:
                 log.warning(
-                    "bus %s: the USB latency timer of %s is %d ms, which caps the loop near "
-                    "%d Hz; %s", w.bus.name, w.bus.port_name, w.latency_ms,
-                    1000 // (2 * w.latency_ms), latency_timer_advice(w.bus.port_name))
-            assumed.append(float(w.latency_ms) if w.latency_ms is not None
-                           else ASSUMED_LATENCY_MS)
-        ms = self._latency_option if self._latency_option is not None else max(assumed,
-                                                                                default=1.0)
+                    "bus %s: the USB latency timer of %s is %d ms, which caps the loop below "
+                    "%.0f Hz; %s", w.bus.name, w.bus.port_name, w.latency_ms,
+                    1000.0 / w.latency_ms, latency_timer_advice(w.bus.port_name))
+            if w.latency_ms is not None:
+                assumed.append(float(w.latency_ms))
+            elif is_pseudo_terminal(w.bus.port_name):
+                assumed.append(PTY_LATENCY_MS)
+            else:
+                log.info("bus %s: cannot read the USB latency timer of %s; packet timeouts "
+                         "assume %g ms (pass latency_timer_ms to change)", w.bus.name,
+                         w.bus.port_name, UNKNOWN_LATENCY_MS)
+                assumed.append(UNKNOWN_LATENCY_MS)
+        ms = self._latency_option if self._latency_option is not None else max(
+            assumed, default=UNKNOWN_LATENCY_MS)
         # The SDK reads this module global at every packet; it is process-wide.
         self.sdk.set_latency_timer(ms)
 
@@ -589,7 +610,7 @@ class DynamixelBackend(Backend):
                     entry["load_percent"] = round(regs["present_load"]
                                                   * t["present_load"].unit_scale, 1)
                 out[slot.arm][s.joint] = entry
-                where = f"{bus_name} ID {i} ({slot.arm}/{s.joint}, {s.model})"
+                where = f"bus {bus_name} ID {i} ({slot.arm}/{s.joint}, {s.model})"
                 if entry["hardware_error"]:
                     faults.append(f"{where}: hardware error 0x{entry['hardware_error']:02x} "
                                   f"({hardware_error_text(entry['hardware_error'])}); the servo "

@@ -49,8 +49,10 @@ FTDI_DEFAULT_LATENCY_MS = 16
 #: Blocking read timeout given to the serial port [s]: the SDK's receive loop then sleeps in
 #: ``select`` between bytes instead of spinning (its own packet timeout still applies).
 READ_BLOCK_S = 0.001
-#: Longest time spent draining late bytes after a failed exchange [s].
-_DRAIN_MAX_S = 0.05
+#: Longest time spent draining late bytes after a failed exchange [s], and the longest quiet
+#: interval that ends a drain [s]: retries must fit well inside a 100 ms Bus Watchdog.
+_DRAIN_MAX_S = 0.03
+_DRAIN_QUIET_MAX_S = 0.005
 _SYSFS_USB_SERIAL = Path("/sys/bus/usb-serial/devices")
 
 
@@ -75,6 +77,11 @@ def read_usb_latency_timer_ms(port: str) -> int | None:
         return int(path.read_text().strip())
     except (OSError, ValueError):
         return None
+
+
+def is_pseudo_terminal(port: str) -> bool:
+    """True for a pseudo-terminal (``/dev/pts/N``): software, e.g. ``hs-robot emulate``."""
+    return os.path.realpath(port).startswith("/dev/pts/")
 
 
 def latency_timer_advice(port: str) -> str:
@@ -268,7 +275,7 @@ class DynamixelBus:
         the replying ID, not the length or the request). Returns the bytes discarded.
         """
         port, _ = self._require()
-        quiet = 2e-3 * self.sdk.get_latency_timer() + 1e-3
+        quiet = min(2e-3 * self.sdk.get_latency_timer() + 1e-3, _DRAIN_QUIET_MAX_S)
         start = last = time.monotonic()
         dropped = 0
         while True:
@@ -586,9 +593,11 @@ class DynamixelBus:
 __all__ = [
     "DEFAULT_RETRIES",
     "FTDI_DEFAULT_LATENCY_MS",
+    "READ_BLOCK_S",
     "BusStats",
     "DynamixelBus",
     "PingReply",
+    "is_pseudo_terminal",
     "latency_timer_advice",
     "read_usb_latency_timer_ms",
     "usb_latency_timer_path",

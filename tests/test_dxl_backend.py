@@ -1,0 +1,398 @@
+"""The Dynamixel backend driving the real dynamixel-sdk against the emulator on real ptys."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pytest
+
+from hs_robot.arm import ArmModel
+from hs_robot.dynamixel.backend import DynamixelBackend, _Slot, hardware_error_text
+from hs_robot.dynamixel.config import ServoConfig, default_config_path, load_firmware_config
+from hs_robot.errors import BackendError, ConfigError, HardwareFaultError, TorqueDisabledError
+from hs_robot.hal import Hal, make_backend
+
+if TYPE_CHECKING:
+    from dxl_fixtures import EmulatorFixture
+
+    Factory = Callable[..., EmulatorFixture]
+
+pytest_plugins = ("dxl_fixtures",)  # the dxl_emulator and dxl_emulator_factory fixtures
+ARMS = ("left", "right")
+
+
+def _arms() -> dict[str, ArmModel]:
+    return {name: ArmModel.default() for name in ARMS}
+
+
+def _backend(emu: EmulatorFixture, config: str | Path | None = None,
+             **options: Any) -> DynamixelBackend:
+    return DynamixelBackend(_arms(), config=config, ports_file=emu.ports_file, **options)
+
+
+def _variant(tmp_path: Path, replacements: list[tuple[str, str]], name: str = "cfg.toml") -> Path:
+    """A copy of the default config with text replaced (each replacement must apply once)."""
+    text = default_config_path().read_text()
+    for old, new in replacements:
+        assert text.count(old) >= 1, old
+        text = text.replace(old, new, 1)
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def _cycle_until_fault(backend: DynamixelBackend, max_s: float = 20.0) -> HardwareFaultError:
+    """Run read/write cycles (health every 0.25 s) until a HardwareFaultError; fail if none."""
+    hal = Hal(backend, 1.0 / 60.0)
+    end = time.monotonic() + max_s
+    next_health = 0.0
+    while time.monotonic() < end:
+        try:
+            q = hal.read()
+            hal.send(q)
+            if time.monotonic() >= next_health:
+                backend.health()
+                next_health = time.monotonic() + 0.25
+        except HardwareFaultError as exc:
+            return exc
+        time.sleep(0.002)
+    pytest.fail("no HardwareFaultError although a fault was injected")
+
+
+def _torque_off_where_answering(emu: EmulatorFixture) -> list[str]:
+    """Labels of servos that still answer and still have torque on (should be empty)."""
+    return [s.label for _, s in emu.emulator.servos() if not s.silent and s.torque_enabled]
+
+
+def test_registry_builds_the_dynamixel_backend(dxl_emulator: EmulatorFixture) -> None:
+    """The HAL registry entry "dynamixel" builds this backend with config and ports file."""
+    b = make_backend("dynamixel", _arms(), ports_file=dxl_emulator.ports_file)
+    assert isinstance(b, DynamixelBackend)
+    assert b.realtime and b.name == "dynamixel"
+    assert set(b.config.buses) == {"left", "right"}
+    assert b.config.buses["left"].port == dxl_emulator.ports["left"]
+
+
+def test_bumpless_start_ignores_a_stale_goal(dxl_emulator: EmulatorFixture) -> None:
+    """A stale Goal Position left in RAM does not make any servo move at connect: goal = present
+    is written before torque comes on, and every servo ends with torque on holding still."""
+    emu = dxl_emulator
+    before = {}
+    for bus, s in emu.emulator.servos():
+        before[(bus, s.id)] = s.present_position
+        s.set_register("goal_position", s.present_position + 400)  # what torque-on would chase
+    backend = _backend(emu)
+    backend.connect()
+    try:
+        time.sleep(0.2)  # give a wrongly ordered start the time to move
+        for bus, s in emu.emulator.servos():
+            assert s.torque_enabled
+            assert s.goal_position == before[(bus, s.id)]
+            assert abs(s.present_position - before[(bus, s.id)]) <= 1
+    finally:
+        backend.disconnect()
+
+
+def test_read_matches_servo_ticks_and_write_reaches_the_servos(
+        dxl_emulator: EmulatorFixture) -> None:
+    """Through the Hal, measured angles are the servos' ticks converted by the config, and a
+    sent target becomes each servo's Goal Position and then its position."""
+    emu = dxl_emulator
+    backend = _backend(emu)
+    cfg = backend.config
+    with backend:
+        hal = Hal(backend, 1.0 / 60.0)
+        q = hal.read()
+        for arm in ARMS:
+            for k, s in enumerate(cfg.arms[arm].joints):
+                ticks = emu.servo(cfg.arms[arm].bus, s.id).present_position
+                assert q[arm][k] == pytest.approx(s.ticks_to_rad(ticks), abs=1e-12)
+        target = {arm: q[arm] + np.array([0.05, -0.05, 0.05, -0.05, 0.05]) for arm in ARMS}
+        sent = hal.send(target)  # 0.05 rad is within one 60 Hz step of every joint
+        np.testing.assert_allclose(sent["left"], target["left"])
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            reached = hal.read()
+            if all(np.abs(reached[a] - target[a]).max() < 2e-3 for a in ARMS):
+                break
+            hal.send(target)
+            time.sleep(0.01)
+        for arm in ARMS:
+            for k, s in enumerate(cfg.arms[arm].joints):
+                servo = emu.servo(cfg.arms[arm].bus, s.id)
+                assert servo.goal_position == s.rad_to_ticks(target[arm][k])
+            np.testing.assert_allclose(reached[arm], target[arm], atol=2e-3)
+
+
+def test_direction_and_offset_are_applied(dxl_emulator_factory: Factory,
+                                          tmp_path: Path) -> None:
+    """A servo mounted reversed with a zero offset reads and writes through its config's
+    mapping: +rad on the joint is -ticks on the servo, around 2048 + offset."""
+    path = _variant(tmp_path, [
+        ("[arm.left.joint.elbow_flex]\nid = 3\n",
+         "[arm.left.joint.elbow_flex]\nid = 3\ndirection = -1\nzero_offset_ticks = 120\n"),
+    ])
+    emu = dxl_emulator_factory(config=path)
+    backend = _backend(emu, config=path)
+    s = backend.config.arms["left"].joints[2]
+    assert s.direction == -1 and s.zero_offset_ticks == 120
+    with backend:
+        q = backend.read_positions()["left"]
+        servo = emu.servo("left", 3)
+        assert q[2] == pytest.approx(-(servo.present_position - 2048 - 120) * 2 * math.pi / 4096)
+        target = backend.read_positions()
+        target["left"][2] += 0.02
+        backend.write_targets(target)
+        backend.read_positions()  # the write is in flight until the next bus call
+        assert servo.goal_position == s.rad_to_ticks(target["left"][2])
+        assert servo.goal_position < round(2048 + 120 - q[2] * 4096 / (2 * math.pi))
+
+
+def test_cached_conversion_equals_the_config_mapping() -> None:
+    """The backend's per-servo conversion constants give exactly ServoConfig.rad_to_ticks
+    (clamped) and ticks_to_rad, for both directions and several offsets."""
+    rng = np.random.default_rng(0)
+    for direction in (1, -1):
+        for offset in (-300, 0, 7, 511):
+            s = ServoConfig(joint="j", id=1, model="XL430-W250", direction=direction,
+                            zero_offset_ticks=offset, min_position_ticks=200,
+                            max_position_ticks=3900)
+            slot = _Slot.of("a", 0, s)
+            for rad in rng.uniform(-3.5, 3.5, 200):
+                assert slot.rad_to_ticks(float(rad)) == s.clamp_ticks(s.rad_to_ticks(float(rad)))
+            for ticks in range(0, 4096, 37):
+                assert slot.ticks_to_rad(ticks) == s.ticks_to_rad(ticks)
+
+
+def test_missing_id_names_it_and_what_answered(dxl_emulator: EmulatorFixture,
+                                               tmp_path: Path) -> None:
+    """A configured ID that does not answer is a BackendError that lists it and what a
+    broadcast ping found instead."""
+    path = _variant(tmp_path, [("[arm.left.joint.shoulder_pan]\nid = 1\n",
+                                "[arm.left.joint.shoulder_pan]\nid = 9\n")])
+    backend = _backend(dxl_emulator, config=path)
+    with pytest.raises(BackendError) as info:
+        backend.connect()
+    msg = str(info.value)
+    assert "IDs [9]" in msg and "shoulder_pan" in msg
+    assert "ID 1 (XL430-W250)" in msg and "ID 6 (XL330-M288)" in msg
+    assert "servo scan" in msg
+    # Nothing is left on: the right bus had connected fine and was released.
+    assert not any(s.torque_enabled for _, s in dxl_emulator.emulator.servos())
+
+
+def test_wrong_model_is_refused(dxl_emulator: EmulatorFixture, tmp_path: Path) -> None:
+    """A servo of another model than configured is a BackendError naming both models."""
+    path = _variant(tmp_path, [("[arm.right.joint.elbow_flex]\nid = 3\nmodel = \"XL330-M288\"",
+                                "[arm.right.joint.elbow_flex]\nid = 3\nmodel = \"XM430-W350\"")])
+    backend = _backend(dxl_emulator, config=path)
+    with pytest.raises(BackendError, match=r"expected XM430-W350, found XL330-M288"):
+        backend.connect()
+
+
+def test_unchanged_eeprom_is_required(dxl_emulator_factory: Factory) -> None:
+    """Servos with factory EEPROM settings are refused at connect with the differences and the
+    command that fixes them."""
+    emu = dxl_emulator_factory(apply_config=False)
+    backend = _backend(emu)
+    with pytest.raises(BackendError, match=r"return_delay_time = 250, config says 0.*"
+                                           r"servo apply"):
+        backend.connect()
+
+
+def test_a_port_that_cannot_open_fails_loudly(tmp_path: Path) -> None:
+    """A port that does not exist is a BackendError naming it; there is no fallback."""
+    ports = tmp_path / "ports.json"
+    ports.write_text(json.dumps({"left": str(tmp_path / "nope0"),
+                                 "right": str(tmp_path / "nope1")}))
+    backend = DynamixelBackend(_arms(), ports_file=ports)
+    with pytest.raises(BackendError, match="cannot open"):
+        backend.connect()
+
+
+def test_unknown_option_and_arm_are_config_errors(dxl_emulator: EmulatorFixture) -> None:
+    """Misspelt options and arms the config does not have are refused when building."""
+    with pytest.raises(ConfigError, match="unknown option"):
+        _backend(dxl_emulator, retrys=2)
+    with pytest.raises(ConfigError, match="no servos configured for arm 'middle'"):
+        DynamixelBackend({"middle": ArmModel.default()}, ports_file=dxl_emulator.ports_file)
+
+
+def test_watchdog_is_armed_and_its_expiry_is_a_fault(dxl_emulator: EmulatorFixture) -> None:
+    """After the first cycle every servo's Bus Watchdog holds the configured value; when the
+    host then falls silent beyond it, the next health poll raises a HardwareFaultError."""
+    emu = dxl_emulator
+    backend = _backend(emu)
+    with backend:
+        for _, s in emu.emulator.servos():
+            assert s.watchdog == 0  # cleared at connect
+        backend.write_targets(backend.read_positions())
+        backend.read_positions()
+        cfg = {(b, s.id): s.bus_watchdog for b in ARMS for _, s in backend.config.servos_on_bus(b)}
+        for bus, s in emu.emulator.servos():
+            assert s.watchdog == cfg[(bus, s.id)] == 5
+        time.sleep(0.4)  # silence longer than 100 ms
+        with pytest.raises(HardwareFaultError, match="Bus Watchdog expired"):
+            backend.health()
+
+
+def test_gripper_is_held_not_driven(dxl_emulator: EmulatorFixture) -> None:
+    """The gripper is not in the chain: its goal stays at its start position while the arm
+    moves, or at the configured position when one is given."""
+    emu = dxl_emulator
+    grip_start = emu.servo("left", 6).present_position
+    with _backend(emu) as backend:
+        hal = Hal(backend, 1.0 / 60.0)
+        q = hal.read()
+        assert set(q) == set(ARMS) and q["left"].shape == (5,)
+        for _ in range(5):
+            hal.send({a: v + 0.01 for a, v in q.items()})
+            q = hal.read()
+        assert emu.servo("left", 6).goal_position == grip_start
+    with _backend(emu, gripper_positions={"right": 0.5}) as backend:
+        s = backend.config.arms["right"].gripper
+        assert emu.servo("right", 6).goal_position == s.rad_to_ticks(0.5)
+
+
+def test_safe_stop_turns_torque_off_and_hold_keeps_it(dxl_emulator_factory: Factory,
+                                                      tmp_path: Path) -> None:
+    """safe_stop switches torque off on a torque_off arm and keeps a hold arm's torque on with
+    goal = present and the watchdog cleared; afterwards goals are refused."""
+    path = _variant(tmp_path, [('[arm.right]\nbus = "right"\nsafe_stop = "torque_off"',
+                                '[arm.right]\nbus = "right"\nsafe_stop = "hold"')])
+    emu = dxl_emulator_factory(config=path)
+    backend = _backend(emu, config=path)
+    backend.connect()
+    try:
+        backend.write_targets(backend.read_positions())
+        backend.read_positions()
+        backend.safe_stop()
+        for _, s in emu.emulator.servos("left"):
+            assert not s.torque_enabled
+        for _, s in emu.emulator.servos("right"):
+            assert s.torque_enabled
+            assert abs(s.goal_position - s.present_position) <= 1
+            assert s.watchdog == 0
+        with pytest.raises(TorqueDisabledError):
+            backend.write_targets(backend.read_positions())
+    finally:
+        backend.disconnect()
+
+
+def test_disconnect_after_a_normal_end_leaves_torque_off(dxl_emulator: EmulatorFixture) -> None:
+    """Disconnecting without a fault still brings every servo to torque off, and a second
+    disconnect is harmless."""
+    backend = _backend(dxl_emulator)
+    backend.connect()
+    backend.write_targets(backend.read_positions())
+    backend.disconnect()
+    backend.disconnect()
+    assert not any(s.torque_enabled for _, s in dxl_emulator.emulator.servos())
+    stats = backend.report()["dynamixel"]["buses"]
+    assert set(stats) == {"left", "right"} and stats["left"]["read_failures"] == 0
+
+
+FAULT_AT_S = 1.5
+
+
+@pytest.mark.parametrize(
+    ("spec", "needle"),
+    [
+        (f"left:3:silent@{FAULT_AT_S}", "IDs [3] do not answer"),
+        (f"right:2:overload@{FAULT_AT_S}", "overload"),
+        (f"left:*:drop=0.95@{FAULT_AT_S}", "failed after 4 attempts"),
+        (f"right:*:crc=0.95@{FAULT_AT_S}", "failed after 4 attempts"),
+    ],
+)
+def test_each_injected_fault_ends_in_a_fault_and_a_safe_stop(
+        dxl_emulator_factory: Factory, spec: str, needle: str) -> None:
+    """An injected fault makes a cycle raise HardwareFaultError with a clear message, and the
+    safe stop then leaves torque off on every servo that still answers."""
+    emu = dxl_emulator_factory(faults=spec)
+    backend = _backend(emu)
+    backend.connect()
+    assert emu.emulator.elapsed() < FAULT_AT_S, "connect took longer than the fault's delay"
+    try:
+        exc = _cycle_until_fault(backend)
+        assert needle in str(exc)
+        assert "bus" in str(exc)
+        try:
+            backend.safe_stop()
+        except HardwareFaultError as stop_exc:  # the silent servo cannot be reached
+            assert "silent" in spec or "drop" in spec or "crc" in spec, stop_exc
+        assert _torque_off_where_answering(emu) == []
+    finally:
+        backend.disconnect()
+
+
+def test_small_drop_rates_are_absorbed_by_retries(dxl_emulator_factory: Factory) -> None:
+    """With 1 % of replies lost on every servo, reads succeed through retries: retries are
+    counted, no read fails, and no value is a silent zero."""
+    emu = dxl_emulator_factory(faults="left:*:drop=0.01,right:*:drop=0.01")
+    with _backend(emu) as backend:
+        hal = Hal(backend, 1.0 / 60.0)
+        for _ in range(250):
+            q = hal.read()
+            assert all(np.isfinite(v).all() and np.abs(v).max() < 3.2 for v in q.values())
+            hal.send(q)
+        stats = backend.bus_stats()
+    assert sum(s["read_retries"] for s in stats.values()) > 0
+    assert all(s["read_failures"] == 0 for s in stats.values())
+
+
+def test_hardware_error_bits_are_named() -> None:
+    """Hardware Error Status bits are decoded into their e-manual names."""
+    assert hardware_error_text(0x20) == "overload"
+    assert hardware_error_text(0x05) == "input voltage, overheating"
+    assert "unknown bits 0x02" in hardware_error_text(0x02)
+
+
+def test_handshake_cli_against_the_emulator_has_the_mock_report_keys(
+        dxl_emulator: EmulatorFixture, tmp_path: Path) -> None:
+    """`hs-robot handshake --backend dynamixel --ports-file P` completes against the emulator
+    and its report has every key of a mock run's report (plus the bus figures)."""
+    from hs_robot.cli import main
+
+    mock_report, dxl_report = tmp_path / "mock.json", tmp_path / "dxl.json"
+    assert main(["handshake", "--shakes", "1", "--report", str(mock_report)]) == 0
+    code = main(["handshake", "--backend", "dynamixel", "--shakes", "1", "--ports-file",
+                 str(dxl_emulator.ports_file), "--report", str(dxl_report)])
+    assert code == 0
+    mock = json.loads(mock_report.read_text())
+    dxl = json.loads(dxl_report.read_text())
+    assert dxl["outcome"] == mock["outcome"] and dxl["fault"] is None
+    assert set(mock) <= set(dxl)
+    assert set(dxl) - set(mock) == {"dynamixel"}
+    assert dxl["dynamixel"]["buses"]["left"]["read_failures"] == 0
+    assert not any(s.torque_enabled for _, s in dxl_emulator.emulator.servos())
+
+
+def test_handshake_cli_fault_exits_1_after_safe_stop(dxl_emulator_factory: Factory,
+                                                     tmp_path: Path) -> None:
+    """A servo going silent mid-run ends the handshake with exit status 1, an "aborted" report
+    naming the fault, and torque off on every servo that still answers."""
+    from hs_robot.cli import main
+
+    emu = dxl_emulator_factory(faults="right:4:silent@2.0")
+    report = tmp_path / "r.json"
+    code = main(["handshake", "--backend", "dynamixel", "--shakes", "3", "--ports-file",
+                 str(emu.ports_file), "--report", str(report)])
+    assert code == 1
+    r = json.loads(report.read_text())
+    assert r["outcome"] == "aborted"
+    assert "HardwareFaultError" in r["fault"] and "IDs [4] do not answer" in r["fault"]
+    assert _torque_off_where_answering(emu) == []
+
+
+def test_default_config_loads_for_the_backend() -> None:
+    """The default firmware config describes both arms with five chain servos and a gripper."""
+    cfg = load_firmware_config()
+    for arm in ARMS:
+        assert len(cfg.arms[arm].joints) == 5
+        assert cfg.arms[arm].gripper.joint == "gripper"
