@@ -42,10 +42,18 @@ def _arm_colour_pixels(frame: np.ndarray) -> tuple[int, int]:
     return orange, blue
 
 
-def test_gl_platform_is_chosen_for_offscreen_rendering() -> None:
-    """A headless platform was chosen before MuJoCo was imported (EGL on this machine)."""
+def test_gl_platform_is_chosen_and_probing_again_leaves_rendering_working(
+    tmp_path: Path,
+) -> None:
+    """A headless platform was chosen before MuJoCo was imported, and probing EGL again after
+    MuJoCo has rendered does not pull the display from under it."""
     assert gl.require_offscreen() in ("egl", "osmesa", "glfw")
+    arms = default_arms()
+    qs = {n: a.home for n, a in arms.items()}
+    render_still(arms, qs, tmp_path / "a.png", size=SMALL)
     assert gl.probe_egl() is None or isinstance(gl.probe_egl(), str)
+    image = imageio.imread(render_still(arms, qs, tmp_path / "b.png", size=SMALL))
+    assert float(np.asarray(image).std()) > 10.0
 
 
 def test_backend_video_mp4_has_the_run_in_it(tmp_path: Path) -> None:

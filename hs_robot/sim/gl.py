@@ -72,17 +72,16 @@ def probe_egl() -> str | None:
     initialize = lib.eglInitialize
     initialize.restype = ctypes.c_uint
     initialize.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-    terminate = lib.eglTerminate
-    terminate.restype = ctypes.c_uint
-    terminate.argtypes = [ctypes.c_void_p]
     devices = (ctypes.c_void_p * 16)()
     count = ctypes.c_int(0)
     if query(16, devices, ctypes.byref(count)) != _EGL_TRUE or count.value < 1:
         return "no EGL device found"
     for i in range(count.value):
         display = get_display(_EGL_PLATFORM_DEVICE_EXT, devices[i], None)
+        # No eglTerminate: a device's display is one shared object, and terminating it would
+        # pull it from under a MuJoCo renderer that already initialised it (initialising twice
+        # is harmless).
         if display and initialize(display, None, None) == _EGL_TRUE:
-            terminate(display)
             return None
     return f"none of {count.value} EGL devices could be initialised"
 
