@@ -396,3 +396,94 @@ def test_default_config_loads_for_the_backend() -> None:
     for arm in ARMS:
         assert len(cfg.arms[arm].joints) == 5
         assert cfg.arms[arm].gripper.joint == "gripper"
+
+
+def test_latency_timer_is_read_through_by_id_links(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """The adapter's latency timer is read from sysfs for the ttyUSB device a /dev/serial/by-id
+    link points to, and the advice names that file and the 1 ms setting."""
+    from hs_robot.dynamixel import bus as bus_module
+
+    dev = tmp_path / "ttyUSB7"
+    dev.write_text("")
+    link = tmp_path / "usb-FTDI_USB__-__Serial_Converter_X-if00-port0"
+    link.symlink_to(dev)
+    sysfs = tmp_path / "sys"
+    (sysfs / "ttyUSB7").mkdir(parents=True)
+    (sysfs / "ttyUSB7" / "latency_timer").write_text("16\n")
+    monkeypatch.setattr(bus_module, "_SYSFS_USB_SERIAL", sysfs)
+    assert bus_module.read_usb_latency_timer_ms(str(link)) == 16
+    advice = bus_module.latency_timer_advice(str(link))
+    assert str(sysfs / "ttyUSB7" / "latency_timer") in advice and "echo 1" in advice
+    assert bus_module.read_usb_latency_timer_ms("/dev/pts/3") is None
+
+
+def test_sdk_timeouts_follow_the_latency_timer(dxl_emulator: EmulatorFixture,
+                                               monkeypatch: pytest.MonkeyPatch,
+                                               caplog: pytest.LogCaptureFixture) -> None:
+    """The SDK's module-level LATENCY_TIMER (not the package's copy) is set at connect: 4 ms on
+    the emulator's ptys, the option's value when given, and the adapter's 16 ms with a warning
+    saying how to set 1 ms when sysfs reports the factory value."""
+    import dynamixel_sdk.port_handler as port_handler
+
+    with _backend(dxl_emulator):
+        assert port_handler.LATENCY_TIMER == 4.0
+    with _backend(dxl_emulator, latency_timer_ms=1):
+        assert port_handler.LATENCY_TIMER == 1.0
+    monkeypatch.setattr("hs_robot.dynamixel.backend.read_usb_latency_timer_ms", lambda p: 16)
+    with caplog.at_level("WARNING"), _backend(dxl_emulator) as backend:
+        assert port_handler.LATENCY_TIMER == 16.0
+        assert backend.bus_stats()["left"]["usb_latency_timer_ms"] == 16
+    warned = [r.getMessage() for r in caplog.records if "latency timer" in r.getMessage()]
+    assert len(warned) == 2 and "16 ms" in warned[0] and "to 1 ms" in warned[0]
+
+
+def test_an_expired_watchdog_from_an_earlier_session_is_cleared(
+        dxl_emulator: EmulatorFixture) -> None:
+    """After a session whose host went silent (watchdog expired, goals refused), the next
+    connect clears the watchdog and runs normally."""
+    emu = dxl_emulator
+    with _backend(emu) as backend:
+        backend.write_targets(backend.read_positions())
+        backend.read_positions()
+        time.sleep(0.4)
+        assert all(s.is_watchdog_expired for _, s in emu.emulator.servos())
+    with _backend(emu) as backend:
+        assert not any(s.is_watchdog_expired for _, s in emu.emulator.servos())
+        q = backend.read_positions()
+        backend.write_targets({a: v + 0.01 for a, v in q.items()})
+        backend.read_positions()
+        s = backend.config.arms["left"].joints[0]
+        assert emu.servo("left", s.id).goal_position == s.rad_to_ticks(q["left"][0] + 0.01)
+
+
+def test_old_firmware_falls_back_to_plain_sync_read(dxl_emulator: EmulatorFixture) -> None:
+    """A servo whose firmware predates Fast Sync Read makes its bus use plain sync read; the
+    other bus keeps the fast one, and both read correctly."""
+    dxl_emulator.servo("left", 4).set_register("firmware_version", 40)
+    with _backend(dxl_emulator) as backend:
+        stats = backend.bus_stats()
+        assert stats["left"]["fast_sync_read"] is False
+        assert stats["right"]["fast_sync_read"] is True
+        q = backend.read_positions()
+        s = backend.config.arms["left"].joints[3]
+        assert q["left"][3] == s.ticks_to_rad(dxl_emulator.servo("left", 4).present_position)
+
+
+def test_health_reports_every_servo_with_units(dxl_emulator: EmulatorFixture) -> None:
+    """health() has one entry per servo (gripper included) with temperature, input voltage and
+    current (XL330) or load (XL430), and no hardware error."""
+    with _backend(dxl_emulator) as backend:
+        h = backend.health()
+    for arm in ARMS:
+        assert set(h[arm]) == {"shoulder_pan", "shoulder_lift", "elbow_flex", "wrist_flex",
+                               "wrist_roll", "gripper"}
+        for joint, e in h[arm].items():
+            assert e["hardware_error"] == 0 and not e["watchdog_expired"]
+            assert 0.0 < e["temperature_c"] < 80.0
+            if joint.startswith("shoulder"):
+                assert e["input_voltage_v"] == pytest.approx(12.0, abs=1.0)
+                assert "load_percent" in e
+            else:
+                assert e["input_voltage_v"] == pytest.approx(5.0, abs=0.5)
+                assert "current_ma" in e
