@@ -204,3 +204,20 @@ def test_bench_twin_writes_its_figures(
     assert set(data["targets_met"]) == {"realtime_factor", "render_seconds", "jt_complete_mean",
                                         "contact_fraction", "min_link_distance"}
     assert "targets:" in capsys.readouterr().out
+
+
+def test_view_with_a_display_that_cannot_open_continues_headless(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A DISPLAY naming no X server makes GLFW fail; the backend warns and runs headless."""
+    import warnings
+
+    monkeypatch.setenv("DISPLAY", ":97")
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # glfw's own warning about the display
+        with caplog.at_level(logging.WARNING, logger="hs_robot.sim.viewer"), \
+                MujocoBackend(default_arms(), view=True) as be:
+            be.advance(DT)
+            assert not be.viewing
+    assert any("continuing headless" in r.getMessage() for r in caplog.records)

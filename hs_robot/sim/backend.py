@@ -410,6 +410,11 @@ class MujocoBackend(Backend):
             return None
 
     @property
+    def viewing(self) -> bool:
+        """True while the live viewer window is open."""
+        return self._viewer is not None and self._viewer.running
+
+    @property
     def recorded_states(self) -> int:
         """Number of states recorded for the video so far."""
         return len(self._states)
