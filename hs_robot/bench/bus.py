@@ -162,7 +162,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     import numpy as np
 
     from hs_robot.arm import ArmModel
-    from hs_robot.dynamixel.backend import DynamixelBackend
+    from hs_robot.dynamixel.backend import PTY_LATENCY_MS, DynamixelBackend
     from hs_robot.dynamixel.config import load_firmware_config
 
     seconds = _number(args.seconds, "--seconds", 0.1, 600.0)
@@ -172,6 +172,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     arms = {name: ArmModel.default() for name in config.arms}
     with _ports(args, latency_ms) as (ports_file, emu):
         options: dict[str, Any] = {"fast_sync_read": fast}
+        if emu is not None and latency_ms > PTY_LATENCY_MS:
+            options["latency_timer_ms"] = latency_ms  # SDK timeouts must outlast the model
         backend = DynamixelBackend(arms, config=args.config, ports_file=ports_file, **options)
         backend.connect()
         try:

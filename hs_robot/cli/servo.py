@@ -1,10 +1,4 @@
-"""``hs-robot servo``: scan, apply, verify, calibrate and torque-off Dynamixel servos.
-
-Every subcommand but ``scan`` reads a firmware config (``--config``, default the two-bus Koch
-v1.1 config) and talks to the ports it names, or to those in ``--ports-file`` (JSON
-``{bus: port}``, e.g. from ``hs-robot emulate``). Exit status 0 on success, 1 when servos differ
-from the config or an action failed on some servo, 2 on bad input or a bus that cannot be used.
-"""
+"""``hs-robot servo``: scan, apply, verify, calibrate and torque-off Dynamixel servos."""
 
 from __future__ import annotations
 
@@ -14,6 +8,15 @@ from collections.abc import Sequence
 from typing import Any
 
 from hs_robot.cli import EXIT_FAULT, EXIT_OK, EXIT_USAGE
+
+DESCRIPTION = """\
+Scan, apply, verify, calibrate or torque-off Dynamixel servos.
+
+Every action but scan reads a firmware config (--config, default the two-bus Koch v1.1 config)
+and talks to the ports it names, or to those in --ports-file (JSON {bus: port}, e.g. from
+`hs-robot emulate`). Exit status 0 on success, 1 when servos differ from the config or an
+action failed on some servo, 2 on bad input or a bus that cannot be used.
+"""
 
 CALIBRATE_HELP = """\
 Record zero offsets: the ticks each servo reads when its joint is at a known angle.
@@ -34,7 +37,8 @@ Procedure:
 
 def register(sub: Any) -> None:
     p = sub.add_parser("servo", help="scan, apply, verify, calibrate or torque-off servos",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=DESCRIPTION,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     ssub = p.add_subparsers(dest="servo_command", metavar="ACTION")
     ssub.required = True
 
