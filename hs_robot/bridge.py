@@ -24,6 +24,8 @@ from hs_robot.interaction import FloatArray, Interaction
 from hs_robot.recording import Recorder
 
 log = logging.getLogger(__name__)
+_SETTLE_FRAMES = 5  # frames at rest that end homing short of the tolerance
+_REST_STEP = 1e-3  # [rad] per frame: below this an arm counts as at rest
 
 
 class Terminated(Exception):  # noqa: N818 - a signal, not an error
@@ -146,23 +148,33 @@ class Bridge:
 
     # --- internals ------------------------------------------------------------------------------
     def _home(self) -> tuple[int, int]:
-        """Move every arm to its home pose in joint space, through the safe path."""
+        """Move every arm to its home pose in joint space, through the safe path.
+
+        Homing ends once home has been commanded and each arm is within ``homing_tolerance`` of
+        it or has come to rest (a loaded real servo settles a little off its goal).
+        """
         cfg = self.config
         hal = self.hal
         backend = hal.backend
         pacer = _Pacer(cfg.dt, self.realtime)
         q = hal.read()
         home = {name: arm.home for name, arm in hal.arms.items()}
-        frames = 0
-        while any(float(np.max(np.abs(q[n] - home[n]))) > cfg.homing_tolerance for n in q):
+        frames = still = 0
+        while True:
+            off = max(float(np.max(np.abs(q[n] - home[n]))) for n in q)
+            if off <= cfg.homing_tolerance or still >= _SETTLE_FRAMES:
+                break
             if frames * cfg.dt > cfg.homing_timeout:
                 raise HsRobotError(f"arms did not reach their start pose within "
-                                   f"{cfg.homing_timeout:g} s")
-            hal.send(home)
+                                   f"{cfg.homing_timeout:g} s ({off:.3f} rad off)")
+            sent = hal.send(home)
             backend.advance(cfg.dt)
             frames += 1
             pacer.wait()
-            q = hal.read()
+            q_prev, q = q, hal.read()
+            commanded = all(np.array_equal(sent[n], home[n]) for n in sent)
+            moved = max(float(np.max(np.abs(q[n] - q_prev[n]))) for n in q)
+            still = still + 1 if commanded and moved < _REST_STEP else 0
         return frames, pacer.missed
 
     def _loop(self) -> tuple[int, int]:
