@@ -14,7 +14,7 @@ from hs_robot.arm import ArmDescription, ArmModel
 from hs_robot.controllers import HandTarget, StepResult, controller_names, make_controller
 from hs_robot.controllers import _common as cm
 from hs_robot.controllers.base import Controller
-from hs_robot.controllers.dls import min_eigenvalue
+from hs_robot.controllers._common import min_eigenvalue
 from hs_robot.errors import ConfigError
 
 ARM = ArmModel.default()

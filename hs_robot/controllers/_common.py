@@ -370,11 +370,16 @@ class Predictor:
 # --- tasks as arrays (orientation paths) ---------------------------------------------------------
 def position_task(chain: Chain, target: Vec3) -> tuple[FloatArray, FloatArray]:
     """(3, n) hand-point Jacobian [m/rad] and (3,) position error target - hand [m]."""
-    pos = np.array(chain.positions)  # (n, 3)
-    axes = np.array(chain.axes)  # (n, 3)
-    hand = np.array(chain.hand)
-    jac: FloatArray = np.cross(axes, hand - pos).T
-    return jac, np.array(target) - hand
+    # Plain-float cross products, one array at the end: np.cross on (n, 3) costs ~30 us.
+    hx, hy, hz = chain.hand
+    rows: list[list[float]] = [[], [], []]
+    for (px, py, pz), (wx, wy, wz) in zip(chain.positions, chain.axes):
+        rx, ry, rz = hx - px, hy - py, hz - pz
+        rows[0].append(wy * rz - wz * ry)
+        rows[1].append(wz * rx - wx * rz)
+        rows[2].append(wx * ry - wy * rx)
+    return (np.array(rows, dtype=np.float64),
+            np.array((target[0] - hx, target[1] - hy, target[2] - hz), dtype=np.float64))
 
 
 def orientation_task(arm: ArmModel, chain: Chain, normal: Vec3 | None, finger: Vec3 | None
@@ -385,14 +390,21 @@ def orientation_task(arm: ArmModel, chain: Chain, normal: Vec3 | None, finger: V
     Jacobian columns axis_i x d; the error vanishes exactly when the hand points as asked.
     """
     n_now, f_now = arm.hand_rotation_axes(chain.rotation)
-    axes = np.array(chain.axes)  # (n, 3)
-    blocks: list[FloatArray] = []
-    errors: list[FloatArray] = []
+    rows: list[list[float]] = []
+    errors: list[float] = []
     for want, now in ((normal, n_now), (finger, f_now)):
         if want is not None:
-            blocks.append(np.cross(axes, np.array(now)).T)
-            errors.append(np.array(want) - np.array(now))
-    return np.vstack(blocks), np.concatenate(errors)
+            dx, dy, dz = now
+            r0: list[float] = []
+            r1: list[float] = []
+            r2: list[float] = []
+            for wx, wy, wz in chain.axes:
+                r0.append(wy * dz - wz * dy)
+                r1.append(wz * dx - wx * dz)
+                r2.append(wx * dy - wy * dx)
+            rows += (r0, r1, r2)
+            errors += (want[0] - dx, want[1] - dy, want[2] - dz)
+    return np.array(rows, dtype=np.float64), np.array(errors, dtype=np.float64)
 
 
 # --- coordinate-wise sweeps (CCD, fuzzy) ---------------------------------------------------------
@@ -465,6 +477,115 @@ def sweep(arm: ArmModel, frame: Frame, q: list[float], joints: Sequence[int],
         if abs(theta) > moved:
             moved = abs(theta)
     return (hx, hy, hz), moved
+
+
+def min_eigenvalue(a00: float, a01: float, a02: float, a11: float, a12: float, a22: float
+                   ) -> float:
+    """Smallest eigenvalue of a symmetric 3x3 matrix (closed form, Smith 1961)."""
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    m = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - m, a11 - m, a22 - m
+    p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1
+    if p2 <= 1e-30 * (m * m + 1e-300):
+        return m
+    p = math.sqrt(p2 / 6.0)
+    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
+           + a02 * (a01 * a12 - b11 * a02))
+    r = det / (2.0 * p * p * p)
+    r = -1.0 if r < -1.0 else 1.0 if r > 1.0 else r
+    return m + 2.0 * p * math.cos(math.acos(r) / 3.0 + 2.0 * math.pi / 3.0)
+
+
+def solve3_sym(a00: float, a01: float, a02: float, a11: float, a12: float, a22: float,
+               y: Vec3) -> Vec3:
+    """Solve A z = y for a symmetric positive definite 3x3 A (cofactors; A well conditioned)."""
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    inv = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
+    y0, y1, y2 = y
+    return ((c00 * y0 + c01 * y1 + c02 * y2) * inv,
+            (c01 * y0 + c11 * y1 + c12 * y2) * inv,
+            (c02 * y0 + c12 * y1 + c22 * y2) * inv)
+
+
+def null_space_direction_step(j1: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[Vec3],
+                              errs: Sequence[Vec3], free: Sequence[bool], q: Sequence[float],
+                              lo: Sequence[float], hi: Sequence[float], tol: float
+                              ) -> list[float] | None:
+    """:func:`null_space_step` with Buss's transpose step for a hand-direction task, in floats.
+
+    The secondary task is "direction d_k should move by e_k" for the hand directions ``dirs``
+    (palm normal, finger), whose Jacobian columns are axis_i x d_k; ``j1`` holds the primary
+    (position) Jacobian's columns. The products with that Jacobian reduce to cross products:
+    J2^T e = [axis_i . u] with u = sum_k d_k x e_k, and J2 g = [w x d_k] with w = sum_i g_i axis_i,
+    so it is never built. The null-space projection is N h = h - J1^T (J1 J1^T)^-1 J1 h, equal
+    to the SVD projector of :func:`null_space_projector` when J1 (restricted to the moving joints)
+    has full rank 3 with every singular value above ``tol``; otherwise None is returned so the
+    caller can take the SVD path.
+    """
+    n = len(q)
+    ux = uy = uz = 0.0
+    for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
+        ux += dy * ez - dz * ey
+        uy += dz * ex - dx * ez
+        uz += dx * ey - dy * ex
+    h_all = [wx * ux + wy * uy + wz * uz for wx, wy, wz in axes]
+    active = list(free)
+    step = [0.0] * n
+    for _ in range(n):
+        idx = [i for i in range(n) if active[i]]
+        if not idx:
+            return [0.0] * n
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        y0 = y1 = y2 = 0.0
+        for i in idx:
+            x, y, z = j1[i]
+            a00 += x * x
+            a01 += x * y
+            a02 += x * z
+            a11 += y * y
+            a12 += y * z
+            a22 += z * z
+            h = h_all[i]
+            y0 += x * h
+            y1 += y * h
+            y2 += z * h
+        if min_eigenvalue(a00, a01, a02, a11, a12, a22) <= tol * tol:
+            return None
+        z0, z1, z2 = solve3_sym(a00, a01, a02, a11, a12, a22, (y0, y1, y2))
+        step = [0.0] * n
+        ox = oy = oz = 0.0
+        for i in idx:
+            x, y, z = j1[i]
+            g = h_all[i] - (x * z0 + y * z1 + z * z2)
+            step[i] = g
+            wx, wy, wz = axes[i]
+            ox += g * wx
+            oy += g * wy
+            oz += g * wz
+        vv = 0.0
+        for dx, dy, dz in dirs:
+            vx, vy, vz = oy * dz - oz * dy, oz * dx - ox * dz, ox * dy - oy * dx
+            vv += vx * vx + vy * vy + vz * vz
+        alpha = (ox * ux + oy * uy + oz * uz) / vv if vv > 1e-300 else 0.0
+        step = [alpha * g for g in step]
+        blocked = [i for i in idx if (step[i] > 0.0 and q[i] >= hi[i])
+                   or (step[i] < 0.0 and q[i] <= lo[i])]
+        if not blocked:
+            break
+        for i in blocked:
+            active[i] = False
+    scale = 1.0
+    for x, d, a, b in zip(q, step, lo, hi):
+        if d > 0.0 and x + d > b:
+            scale = min(scale, max(b - x, 0.0) / d)
+        elif d < 0.0 and x + d < a:
+            scale = min(scale, max(x - a, 0.0) / -d)
+    return [scale * d for d in step]
 
 
 def null_space_projector(jac: FloatArray, tol: float) -> FloatArray:

@@ -87,23 +87,6 @@ class DLSConfig(cm.SolverConfig):
             raise cm.ConfigError(src, "predict", f"must be true or false, got {self.predict!r}")
 
 
-def min_eigenvalue(a00: float, a01: float, a02: float, a11: float, a12: float, a22: float
-                   ) -> float:
-    """Smallest eigenvalue of a symmetric 3x3 matrix (closed form, Smith 1961)."""
-    p1 = a01 * a01 + a02 * a02 + a12 * a12
-    m = (a00 + a11 + a22) / 3.0
-    b00, b11, b22 = a00 - m, a11 - m, a22 - m
-    p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * p1
-    if p2 <= 1e-30 * (m * m + 1e-300):
-        return m
-    p = math.sqrt(p2 / 6.0)
-    det = (b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02)
-           + a02 * (a01 * a12 - b11 * a02))
-    r = det / (2.0 * p * p * p)
-    r = -1.0 if r < -1.0 else 1.0 if r > 1.0 else r
-    return m + 2.0 * p * math.cos(math.acos(r) / 3.0 + 2.0 * math.pi / 3.0)
-
-
 class DampedLeastSquaresController(Controller):
     """Damped-least-squares IK controller (``"dls"``); parameters: see :class:`DLSConfig`."""
 
@@ -230,7 +213,7 @@ class DampedLeastSquaresController(Controller):
         if det0 >= self._eps2 * half_tr * half_tr:
             lam2 = self._lmin2
         else:
-            lam2 = self.damping(max(min_eigenvalue(a00, a01, a02, a11, a12, a22), 0.0))
+            lam2 = self.damping(max(cm.min_eigenvalue(a00, a01, a02, a11, a12, a22), 0.0))
         a00 += lam2
         a11 += lam2
         a22 += lam2

@@ -138,33 +138,80 @@ class JacobianTransposeController(Controller):
             its += 1
 
     def _solve_oriented(self, frame: cm.Frame, q0: list[float]) -> tuple[list[float], int]:
-        """Position task with an orientation task in its null space (numpy)."""
+        """Position task with an orientation task in its null space, in plain floats (numpy
+        only for the null-space projector where the position Jacobian is rank deficient)."""
         cfg = self.config
         arm = self.arm
-        q = np.array(q0)
-        lo = np.array(frame.lo)
-        hi = np.array(frame.hi)
+        q = list(q0)
+        lo, hi = frame.lo, frame.hi
+        tx, ty, tz = frame.position
+        wants = [w for w in (frame.normal, frame.finger) if w is not None]
         dmax = cfg.error_clamp_reach * arm.reach
+        oclamp = cfg.orientation_clamp
         sigma_tol = 1e-6 * arm.reach
         its = 0
         while its < cfg.iterations:
-            c = arm.chain(q.tolist())
-            j1, e1 = cm.position_task(c, frame.position)
-            j2, e2 = cm.orientation_task(arm, c, frame.normal, frame.finger)
+            c = arm.chain(q)
+            hx, hy, hz = c.hand
+            ex, ey, ez = tx - hx, ty - hy, tz - hz
+            e1n = math.sqrt(ex * ex + ey * ey + ez * ez)
+            nows = [d for d, w in zip(arm.hand_rotation_axes(c.rotation),
+                                      (frame.normal, frame.finger)) if w is not None]
+            e2 = [a - b for want, now in zip(wants, nows) for a, b in zip(want, now)]
+            e2n = math.sqrt(sum(x * x for x in e2))
             # Converged when the direction error, as an arc at the arm's reach, is tiny too.
-            if max(float(np.linalg.norm(e1)), float(np.linalg.norm(e2)) * arm.reach
-                   ) <= cfg.tolerance_m:
+            if max(e1n, e2n * arm.reach) <= cfg.tolerance_m:
                 break
-            e1 = cm.clamp_norm(e1, dmax)
-            g1 = j1.T @ e1
-            free = ~(((g1 > 0.0) & (q >= hi)) | ((g1 < 0.0) & (q <= lo)))
-            g1 = np.where(free, g1, 0.0)
-            v1 = j1 @ g1
-            vv1 = float(v1 @ v1)
-            dq1 = (float(e1 @ v1) / vv1) * g1 if vv1 > 1e-300 else np.zeros(arm.n)
-            q1 = np.minimum(np.maximum(q + dq1, lo), hi)
-            e2r = cm.clamp_norm(e2, cfg.orientation_clamp) - j2 @ (q1 - q)
-            dq2 = cm.null_space_step(j1, j2, e2r, free, q1, lo, hi, sigma_tol, None)
-            q = np.minimum(np.maximum(q1 + dq2, lo), hi)
+            if e1n > dmax:
+                k = dmax / e1n
+                ex, ey, ez = ex * k, ey * k, ez * k
+            j1: list[cm.Vec3] = []
+            for (px, py, pz), (wx, wy, wz) in zip(c.positions, c.axes):
+                rx, ry, rz = hx - px, hy - py, hz - pz
+                j1.append((wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx))
+            q1 = list(q)
+            vx = vy = vz = 0.0
+            free: list[bool] = []
+            g1: list[float] = []
+            for i, (jx, jy, jz) in enumerate(j1):
+                g = jx * ex + jy * ey + jz * ez
+                f = not ((g > 0.0 and q[i] >= hi[i]) or (g < 0.0 and q[i] <= lo[i]))
+                free.append(f)
+                if not f:
+                    g = 0.0
+                g1.append(g)
+                vx += g * jx
+                vy += g * jy
+                vz += g * jz
+            vv = vx * vx + vy * vy + vz * vz
+            alpha = (ex * vx + ey * vy + ez * vz) / vv if vv > 1e-300 else 0.0
+            # Secondary task: each direction d should move by its error, less what the position
+            # step already turned it by (w1 x d, w1 = sum dq1_i axis_i).
+            w1x = w1y = w1z = 0.0
+            for i, ((wx, wy, wz), g) in enumerate(zip(c.axes, g1)):
+                x = q[i] + alpha * g
+                x = lo[i] if x < lo[i] else hi[i] if x > hi[i] else x
+                d = x - q[i]
+                q1[i] = x
+                w1x += d * wx
+                w1y += d * wy
+                w1z += d * wz
+            k = oclamp / e2n if e2n > oclamp else 1.0
+            errs: list[cm.Vec3] = []
+            for j, (dx, dy, dz) in enumerate(nows):
+                errs.append((k * e2[3 * j] - (w1y * dz - w1z * dy),
+                             k * e2[3 * j + 1] - (w1z * dx - w1x * dz),
+                             k * e2[3 * j + 2] - (w1x * dy - w1y * dx)))
+            dq2 = cm.null_space_direction_step(j1, c.axes, nows, errs, free, q1, lo, hi,
+                                               sigma_tol)
+            if dq2 is None:  # rank-deficient position Jacobian: the SVD projector
+                j2 = [[(w[1] * d[2] - w[2] * d[1], w[2] * d[0] - w[0] * d[2],
+                        w[0] * d[1] - w[1] * d[0])[r] for w in c.axes]
+                      for d in nows for r in range(3)]
+                dq2 = cm.null_space_step(
+                    np.array(j1).T, np.array(j2), np.array([x for e in errs for x in e]),
+                    np.array(free), np.array(q1), np.array(lo), np.array(hi), sigma_tol,
+                    None).tolist()
+            q = [cm.clamp(x + d, a, b) for x, d, a, b in zip(q1, dq2, lo, hi)]
             its += 1
-        return q.tolist(), its
+        return q, its
