@@ -68,28 +68,27 @@ def limit_command(
             sent then.
     """
     # Plain floats: on 5-6 joints numpy's per-call overhead costs more than the arithmetic, and
-    # this runs for every arm on every frame.
-    q = np.asarray(q_cmd, dtype=np.float64)
-    prev = np.asarray(q_prev, dtype=np.float64)
-    lim = np.asarray(limits, dtype=np.float64)
-    speed = np.asarray(max_speed, dtype=np.float64)
-    if q.shape != prev.shape or lim.shape != (*q.shape, 2) or speed.shape != q.shape:
+    # this runs for every arm on every frame (in the controllers and again in the HAL).
+    qs = _floats(q_cmd)
+    ps = _floats(q_prev)
+    lim = limits.tolist() if isinstance(limits, np.ndarray) else np.asarray(limits).tolist()
+    speed = _floats(max_speed)
+    n = len(qs)
+    if len(ps) != n or len(speed) != n or len(lim) != n or any(len(r) != 2 for r in lim):
         raise SafetyError(
-            f"shape mismatch: command {q.shape}, previous {prev.shape}, limits {lim.shape}, "
-            f"speeds {speed.shape}"
+            f"shape mismatch: command ({n},), previous ({len(ps)},), limits "
+            f"{np.shape(limits)}, speeds ({len(speed)},)"
         )
     if not (math.isfinite(dt) and dt > 0):
         raise SafetyError(f"control period dt must be finite and > 0 s, got {dt}")
-    qs: list[float] = q.tolist()
-    ps: list[float] = prev.tolist()
-    if not all(math.isfinite(v) for v in qs):
+    if not all(map(math.isfinite, qs)):
         raise SafetyError(f"non-finite joint command {qs} refused")
-    if not all(math.isfinite(v) for v in ps):
+    if not all(map(math.isfinite, ps)):
         raise SafetyError(f"non-finite previous command {ps}")
     out: list[float] = []
     pos_flags: list[bool] = []
     spd_flags: list[bool] = []
-    for v, p, (lo, hi), vmax in zip(qs, ps, lim.tolist(), speed.tolist()):
+    for v, p, (lo, hi), vmax in zip(qs, ps, lim, speed):
         inside = lo if v < lo else hi if v > hi else v
         base = lo if p < lo else hi if p > hi else p
         step = vmax * dt
@@ -100,3 +99,12 @@ def limit_command(
         out.append(limited)
     return LimitedCommand(np.array(out, dtype=np.float64), np.array(pos_flags, dtype=bool),
                           np.array(spd_flags, dtype=bool))
+
+
+def _floats(x: npt.ArrayLike) -> list[float]:
+    """A 1-D array-like as a list of Python floats."""
+    a = x if isinstance(x, np.ndarray) else np.asarray(x, dtype=np.float64)
+    if a.ndim != 1:
+        raise SafetyError(f"expected a 1-D joint vector, got shape {a.shape}")
+    out: list[float] = a.astype(np.float64, copy=False).tolist()
+    return out
