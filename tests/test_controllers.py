@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from hs_robot.arm import ArmDescription, ArmModel
 from hs_robot.controllers import HandTarget, StepResult, controller_names, make_controller
 from hs_robot.controllers import _common as cm
-from hs_robot.controllers.base import Controller
 from hs_robot.controllers._common import min_eigenvalue
+from hs_robot.controllers.base import Controller
 from hs_robot.errors import ConfigError
 
 ARM = ArmModel.default()
@@ -341,3 +341,34 @@ def test_sweep_angle_turns_one_joint_exactly() -> None:
         np.testing.assert_allclose(q, q1, atol=1e-12)
         np.testing.assert_allclose(hand, ARM.fk(q1).hand, atol=1e-12)
         assert moved == pytest.approx(abs(delta))
+
+
+def _track(name: str, oriented: bool, **params: object) -> float:
+    """Mean position error [mm] following a 2 Hz, +-35 mm vertical oscillation for 3 s, after
+    settling on its centre."""
+    arm = ArmModel.default()
+    centre = arm.shoulder + 0.2 * arm.forward_dir()
+    normal = np.cross([0.0, 0.0, 1.0], arm.forward_dir())
+    ctl = make_controller(name, arm, **params)
+    q = arm.home.copy()
+    hold = HandTarget(centre, normal) if oriented else HandTarget(centre)
+    for _ in range(600):  # settle on the centre first
+        q = ctl.step(q, hold, 1 / 60)
+    ctl.reset()
+    errs = []
+    for k in range(240):
+        t = k / 60
+        p = centre + np.array([0.0, 0.0, 0.035 * math.sin(2 * math.pi * 2.0 * t)])
+        target = HandTarget(p, normal) if oriented else HandTarget(p)
+        res = ctl.solve(q, target, 1 / 60)
+        q = res.q
+        if k >= 60:
+            errs.append(res.position_error_m)
+    return 1e3 * float(np.mean(errs))
+
+
+def test_ccd_prediction_only_for_oriented_targets() -> None:
+    """CCD warm-starts from the last increment only when the target has an orientation:
+    position-only tracking is identical with prediction off, oriented tracking improves."""
+    assert _track("ccd", False) == _track("ccd", False, predict=False)
+    assert _track("ccd", True) < _track("ccd", True, predict=False)

@@ -173,7 +173,7 @@ def test_small_error_moves_proportionally_less() -> None:
         t = np.array([c * hand[0] - s * hand[1], s * hand[0] + c * hand[1], hand[2]])
         steps.append(make_controller("fuzzy", ARM).solve(q0, t, 1.0 / 60.0).q[0] - q0[0])
     assert 0.0 < steps[0] < steps[1] < steps[2]
-    assert steps[0] < 0.02  # never past alignment
+    assert steps[0] <= 0.02 + 1e-12  # never past alignment (it may stop exactly on it)
 
 
 def test_large_frame_never_turns_past_alignment() -> None:

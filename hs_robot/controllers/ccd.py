@@ -35,19 +35,32 @@ class CCDConfig(cm.SolverConfig):
     """CCD parameters.
 
     Attributes:
-        sweeps: maximum tip-to-base sweeps per frame.
+        sweeps: maximum tip-to-base sweeps per frame for position-only targets.
+        oriented_sweeps: the same for targets with a hand orientation: the wrist joints then
+            serve two objectives and one sweep leaves them behind (handshake complete error
+            2.1 mm with one, 0.8 mm with two).
         orientation_weight_m: length [m] that one unit of hand-direction error counts as in the
             wrist joints' objective (compared with the position error [m]).
+        predict: for targets with an orientation, warm-start each frame from the last joint
+            increment while the target moves (a sweep then corrects from where the arm is
+            heading). The solution is then (nearly) unique and the joint path smooth; for
+            position-only targets the free wrist makes the extrapolation worse (2 Hz tracking
+            1.77 -> 2.10 mm), so they never use it.
     """
 
     sweeps: int = 1
+    oriented_sweeps: int = 2
     orientation_weight_m: float = 0.1
+    predict: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
         src = "CCDConfig"
         cm.check_int(self.sweeps, src, "sweeps", 1, 1000)
+        cm.check_int(self.oriented_sweeps, src, "oriented_sweeps", 1, 1000)
         check_float(self.orientation_weight_m, src, "orientation_weight_m", lo=0.0, hi=10.0)
+        if not isinstance(self.predict, bool):
+            raise cm.ConfigError(src, "predict", f"must be true or false, got {self.predict!r}")
 
 
 class CCDController(Controller):
@@ -60,13 +73,22 @@ class CCDController(Controller):
         self.config = cm.build_config(CCDConfig, config, params, "ccd controller")
         self._wrist = cm.wrist_joints(arm)
         self._eps = 1e-12 * arm.reach * arm.reach
+        self._predictor = cm.Predictor()
+
+    def reset(self) -> None:
+        self._predictor.reset()
 
     def solve(
         self, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike, dt: float
     ) -> StepResult:
         frame = cm.begin(self.arm, q, target, dt)
-        qs, hand, its = self._solve(frame, list(frame.q))
-        return cm.finish(self.arm, frame, qs, its, self.config.reach_tolerance_m, hand=hand)
+        oriented = frame.normal is not None or frame.finger is not None
+        predict = self.config.predict and oriented
+        start = self._predictor.guess(frame) if predict else list(frame.q)
+        qs, hand, its = self._solve(frame, start)
+        result = cm.finish(self.arm, frame, qs, its, self.config.reach_tolerance_m, hand=hand)
+        self._predictor.update(frame)
+        return result
 
     def _solve(self, frame: cm.Frame, q: list[float]) -> tuple[list[float], cm.Vec3, int]:
         """Sweeps in plain floats; returns (q, hand at q, sweeps)."""
@@ -80,7 +102,8 @@ class CCDController(Controller):
         q = list(q)
         hand: cm.Vec3 = (0.0, 0.0, 0.0)
         its = 0
-        while its < cfg.sweeps:
+        sweeps = cfg.oriented_sweeps if oriented else cfg.sweeps
+        while its < sweeps:
             hand, moved = cm.sweep(self.arm, frame, q, joints, self._wrist, wo, self._eps)
             its += 1
             ex, ey, ez = tx - hand[0], ty - hand[1], tz - hand[2]

@@ -48,7 +48,7 @@ class FuzzyConfig(cm.SolverConfig):
     """
 
     sets: FuzzySets = field(default_factory=FuzzySets)
-    input_range_rad: float = 0.25
+    input_range_rad: float = 0.12
     speed_scale: float = 1.0
     substeps: int = 1
     orientation_weight_m: float = 0.1
