@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 OUT ?= out
 export MUJOCO_GL ?= egl
 
-.PHONY: demo test install lint bench clean
+.PHONY: demo test install lint bench experiment clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -36,6 +36,11 @@ bench: $(VENV)/.installed
 	mkdir -p $(OUT)
 	$(BIN)/hs-robot bench controllers --json $(OUT)/bench_controllers.json
 	$(BIN)/hs-robot bench handshake --json $(OUT)/bench_handshake.json
+	$(BIN)/hs-robot bench twin --json $(OUT)/bench_twin.json
+	$(BIN)/hs-robot bench bus --json $(OUT)/bench_bus.json
+
+experiment: $(VENV)/.installed
+	$(BIN)/hs-robot experiment paper --out $(OUT)/experiment --twin-images
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

@@ -13,6 +13,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
+from hs_robot.bridge import Terminated
 from hs_robot.errors import HardwareFaultError, HsRobotError
 
 _COMMAND_MODULES = (
@@ -66,6 +67,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("hs-robot: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("hs-robot: terminated (SIGTERM)", file=sys.stderr)
+        return 143
 
 
 if __name__ == "__main__":  # pragma: no cover

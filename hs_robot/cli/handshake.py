@@ -106,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
         result = run_handshake(settings, report_path=args.report, record_path=args.record,
                                plot_path=args.plot)
     print(summary_table(result.report))
-    for what, path in (("report", args.report), ("recording", args.record), ("plot", args.plot)):
+    for what, path in (("report", args.report), ("recording", args.record), ("plot", args.plot),
+                       ("video", args.video)):
         if path:
             print(f"{what}: {path}")
     if result.report["outcome"] == "aborted":

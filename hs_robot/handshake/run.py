@@ -24,7 +24,7 @@ from hs_robot.bridge import Bridge, BridgeConfig, BridgeResult
 from hs_robot.config import check_float
 from hs_robot.controllers import make_controller
 from hs_robot.errors import ConfigError
-from hs_robot.hal import Hal, backend_class
+from hs_robot.hal import Backend, Hal, backend_class
 from hs_robot.handshake.character import Character, facing_pair
 from hs_robot.handshake.interaction import HandshakeInteraction, HandshakeTiming
 from hs_robot.handshake.metrics import quantiles, shake_errors_mm, side_view_angles_deg
@@ -154,7 +154,11 @@ def run_handshake(
     cfg = BridgeConfig(rate_hz=settings.rate_hz, realtime=settings.realtime)
     hal = Hal(backend, cfg.dt)
     recorder = Recorder(arms)
-    backend.connect()
+    try:
+        backend.connect()
+    except BaseException:  # incl. Ctrl-C/SIGTERM mid-connect: some servos may hold torque
+        _stop_quietly(backend)
+        raise
     try:
         bridge = Bridge(hal, interaction, controllers, cfg, recorder)
         result = bridge.run()
@@ -177,6 +181,15 @@ def run_handshake(
 
         plot_run(recording, report, plot_path)
     return HandshakeRun(report, recording, result, interaction)
+
+
+def _stop_quietly(backend: Backend) -> None:
+    """Safe-stop and release a backend whose connect failed, each step attempted."""
+    for step in (backend.safe_stop, backend.disconnect):
+        try:
+            step()
+        except Exception as exc:  # the original error is what the caller must see
+            log.error("%s after a failed connect: %s", step.__name__, exc)
 
 
 def build_report(
