@@ -33,6 +33,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from hs_robot.cli.common import int_arg
 from hs_robot.errors import ConfigError
 
 AMPLITUDE_M = 0.035
@@ -58,17 +59,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", default="0", help="seed of the static targets (default 0)")
 
 
-def _int(text: str, option: str, lo: int, hi: int) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise ConfigError(option, "value", f"must be an integer in [{lo}, {hi}], got {text!r}"
-                          ) from None
-    if not lo <= v <= hi:
-        raise ConfigError(option, "value", f"must be in [{lo}, {hi}], got {v}")
-    return v
-
-
 def run(args: argparse.Namespace) -> int:
     from hs_robot.controllers import controller_names
 
@@ -79,9 +69,9 @@ def run(args: argparse.Namespace) -> int:
                               f"unknown; valid: {', '.join(controller_names())}")
     data = measure(
         names,
-        static_targets=_int(args.targets, "--targets", 1, 100000),
-        repeats=_int(args.repeats, "--repeats", 1, 50),
-        seed=_int(args.seed, "--seed", 0, 2**31 - 1),
+        static_targets=int_arg(args.targets, "--targets", 1, 100000),
+        repeats=int_arg(args.repeats, "--repeats", 1, 50),
+        seed=int_arg(args.seed, "--seed", 0, 2**31 - 1),
         progress=lambda line: print(line, file=sys.stderr, flush=True),
     )
     print(table(data))

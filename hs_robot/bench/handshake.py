@@ -10,12 +10,11 @@ or not; they are figures, not assertions.
 from __future__ import annotations
 
 import argparse
-import statistics
-import sys
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from hs_robot.errors import ConfigError
+from hs_robot.bench import median_of
+from hs_robot.cli.common import int_arg, print_progress
 
 #: Controller pairs benchmarked: Table 2's four, then damped least squares on both arms.
 BENCH_CONFIGS: tuple[tuple[str, str], ...] = (
@@ -38,37 +37,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shakes", default="3", help="shakes per handshake, 1..50 (default 3)")
 
 
-def _int(text: str, option: str, lo: int, hi: int) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise ConfigError(option, "value", f"must be an integer in [{lo}, {hi}], got {text!r}"
-                          ) from None
-    if not lo <= v <= hi:
-        raise ConfigError(option, "value", f"must be in [{lo}, {hi}], got {v}")
-    return v
-
-
 def run(args: argparse.Namespace) -> int:
     from hs_robot.handshake.run import write_json
 
-    repeats = _int(args.repeats, "--repeats", 1, 50)
-    shakes = _int(args.shakes, "--shakes", 1, 50)
+    repeats = int_arg(args.repeats, "--repeats", 1, 50)
+    shakes = int_arg(args.shakes, "--shakes", 1, 50)
 
-    def progress(i: int, n: int, line: str) -> None:
-        print(f"[{i}/{n}] {line}", file=sys.stderr, flush=True)
 
-    data = measure(BENCH_CONFIGS, repeats=repeats, shakes=shakes, progress=progress)
+    data = measure(BENCH_CONFIGS, repeats=repeats, shakes=shakes, progress=print_progress)
     print(table(data))
     if args.json:
         write_json(args.json, data)
         print(f"json: {args.json}")
     return 0
-
-
-def _median(values: Sequence[float | None]) -> float | None:
-    vs = [v for v in values if v is not None]
-    return float(statistics.median(vs)) if vs else None
 
 
 def measure(
@@ -118,18 +99,18 @@ def _summarise(key: str, pair: tuple[str, str], reports: Sequence[Mapping[str, A
                paper: Mapping[str, Any] | None) -> dict[str, Any]:
     first = reports[0]
     errors = {
-        m: {s: _median([r["shake_errors_mm"][m][s] for r in reports]) for s in ("mean", "std",
+        m: {s: median_of([r["shake_errors_mm"][m][s] for r in reports]) for s in ("mean", "std",
                                                                                   "max")}
         for m in ("complete", "hand1", "hand2")
     }
-    frame_median = _median([r["frame_us"]["median"] for r in reports])
+    frame_median = median_of([r["frame_us"]["median"] for r in reports])
     frame: dict[str, Any] = {
         "median": frame_median,
-        "p99": _median([r["frame_us"]["p99"] for r in reports]),
+        "p99": median_of([r["frame_us"]["p99"] for r in reports]),
         "median_per_run": [r["frame_us"]["median"] for r in reports],
     }
     steps = {
-        side: {q: _median([r["controller_step_us"][side][q] for r in reports])
+        side: {q: median_of([r["controller_step_us"][side][q] for r in reports])
                for q in ("median", "p99")}
         for side in first["controller_step_us"]
     }

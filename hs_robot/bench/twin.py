@@ -11,15 +11,14 @@ Targets (issue 4, section 4) are reported as met or not; they are figures, not a
 from __future__ import annotations
 
 import argparse
-import statistics
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from hs_robot.errors import ConfigError
+from hs_robot.bench import median_of
+from hs_robot.cli.common import int_arg, print_progress
 
 #: Table 2's four configurations.
 BENCH_CONFIGS: tuple[tuple[str, str], ...] = (
@@ -45,37 +44,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shakes", default="3", help="shakes per handshake, 1..50 (default 3)")
 
 
-def _int(text: str, option: str, lo: int, hi: int) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise ConfigError(option, "value", f"must be an integer in [{lo}, {hi}], got {text!r}"
-                          ) from None
-    if not lo <= v <= hi:
-        raise ConfigError(option, "value", f"must be in [{lo}, {hi}], got {v}")
-    return v
-
-
 def run(args: argparse.Namespace) -> int:
     from hs_robot.handshake.run import write_json
 
-    repeats = _int(args.repeats, "--repeats", 1, 20)
-    shakes = _int(args.shakes, "--shakes", 1, 50)
+    repeats = int_arg(args.repeats, "--repeats", 1, 20)
+    shakes = int_arg(args.shakes, "--shakes", 1, 50)
 
-    def progress(i: int, n: int, line: str) -> None:
-        print(f"[{i}/{n}] {line}", file=sys.stderr, flush=True)
 
-    data = measure(BENCH_CONFIGS, repeats=repeats, shakes=shakes, progress=progress)
+    data = measure(BENCH_CONFIGS, repeats=repeats, shakes=shakes, progress=print_progress)
     print(table(data))
     if args.json:
         write_json(args.json, data)
         print(f"json: {args.json}")
     return 0
-
-
-def _median(values: Sequence[float | None]) -> float | None:
-    vs = [v for v in values if v is not None]
-    return float(statistics.median(vs)) if vs else None
 
 
 def measure(
@@ -165,15 +146,15 @@ def _summarise(key: str, reports: Sequence[Mapping[str, Any]], mock: Mapping[str
         "grip": first["grip"],
         "min_link_distance_mm": first["min_link_distance_mm"],
         "limit_violations": first["limit_violations"],
-        "realtime_factor": _median([r["realtime_factor"] for r in reports]),
-        "backend_realtime_factor": _median([r["twin"]["backend_realtime_factor"]
+        "realtime_factor": median_of([r["realtime_factor"] for r in reports]),
+        "backend_realtime_factor": median_of([r["twin"]["backend_realtime_factor"]
                                             for r in reports]),
-        "physics_realtime_factor": _median([r["twin"]["physics_realtime_factor"]
+        "physics_realtime_factor": median_of([r["twin"]["physics_realtime_factor"]
                                             for r in reports]),
-        "backend_us_per_frame": _median([r["twin"]["backend_us_per_frame"] for r in reports]),
-        "frame_us_median": _median([r["frame_us"]["median"] for r in reports]),
+        "backend_us_per_frame": median_of([r["twin"]["backend_us_per_frame"] for r in reports]),
+        "frame_us_median": median_of([r["frame_us"]["median"] for r in reports]),
         "controller_step_us_median": {
-            side: _median([r["controller_step_us"][side]["median"] for r in reports])
+            side: median_of([r["controller_step_us"][side]["median"] for r in reports])
             for side in ("left", "right")
         },
         "arm_contact_frames": twin["arm_contact_frames"],

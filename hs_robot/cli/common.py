@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import signal
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -37,6 +38,31 @@ def number(text: str) -> float:
     if math.isnan(v):
         return v  # range checks report NaN with the field's valid range
     return v
+
+
+def int_arg(text: str, option: str, lo: int, hi: int) -> int:
+    """An integer option in [lo, hi]; anything else is a ConfigError naming the option."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise ConfigError(option, "value", f"must be an integer in [{lo}, {hi}], got {text!r}"
+                          ) from None
+    if not lo <= v <= hi:
+        raise ConfigError(option, "value", f"must be in [{lo}, {hi}], got {v}")
+    return v
+
+
+def float_arg(text: str, option: str) -> float:
+    """A number option (its range is checked where it is used)."""
+    try:
+        return number(text)
+    except ValueError:
+        raise ConfigError(option, "value", f"{text!r} is not a number") from None
+
+
+def print_progress(i: int, n: int, line: str) -> None:
+    """Progress of a multi-run command, one line per run on stderr: ``[3/10] ...``."""
+    print(f"[{i}/{n}] {line}", file=sys.stderr, flush=True)
 
 
 @contextmanager

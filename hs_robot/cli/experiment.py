@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
-from hs_robot.errors import ConfigError
+from hs_robot.cli.common import int_arg, print_progress
 
 DEFAULT_OUT = "out/experiment"
 
@@ -34,22 +33,12 @@ def register(sub: Any) -> None:
     pp.set_defaults(func=run_paper)
 
 
-def _progress(i: int, n: int, line: str) -> None:
-    print(f"[{i}/{n}] {line}", file=sys.stderr, flush=True)
-
-
 def run_paper(args: argparse.Namespace) -> int:
     from hs_robot.experiment import ExperimentConfig, run_paper_experiment, table3_markdown
 
-    try:
-        shakes = int(args.shakes)
-    except ValueError:
-        raise ConfigError("--shakes", "value", f"must be an integer in [1, 50], got "
-                          f"{args.shakes!r}") from None
-    if not 1 <= shakes <= 50:
-        raise ConfigError("--shakes", "value", f"must be in [1, 50], got {shakes}")
+    shakes = int_arg(args.shakes, "--shakes", 1, 50)
     cfg = ExperimentConfig(shakes=shakes, twin_images=args.twin_images)
-    data = run_paper_experiment(args.out, cfg, progress=_progress)
+    data = run_paper_experiment(args.out, cfg, progress=print_progress)
     print("Table 3, ours (mock backend) beside the paper's:")
     print(table3_markdown(data["table3"]))
     for fig in data["figures"].values():

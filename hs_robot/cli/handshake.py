@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import Any
 
-from hs_robot.cli.common import number, pair, sigterm_unwinds
+from hs_robot.cli.common import float_arg, int_arg, number, pair, sigterm_unwinds
 from hs_robot.errors import ConfigError
 
 EXIT_FAULT = 1
@@ -41,24 +41,6 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _int(text: str, option: str, lo: int, hi: int) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise ConfigError(option, "value", f"must be an integer in [{lo}, {hi}], got {text!r}"
-                          ) from None
-    if not lo <= v <= hi:
-        raise ConfigError(option, "value", f"must be in [{lo}, {hi}], got {v}")
-    return v
-
-
-def _float(text: str, option: str) -> float:
-    try:
-        return number(text)
-    except ValueError:
-        raise ConfigError(option, "value", f"{text!r} is not a number") from None
-
-
 def settings_from_args(args: argparse.Namespace) -> Any:
     from hs_robot.controllers import controller_names
     from hs_robot.handshake.run import HandshakeSettings
@@ -83,13 +65,13 @@ def settings_from_args(args: argparse.Namespace) -> Any:
         controllers=ctl,
         dominance=pair(args.dominance, "--dominance", number, "a number in [0, 1]"),
         scale=pair(args.scale, "--scale", number, "a number > 0"),
-        separation=_float(args.separation, "--separation"),
+        separation=float_arg(args.separation, "--separation"),
         refuse=args.refuse,
-        shakes=_int(args.shakes, "--shakes", 1, 50),
-        shake_hz=_float(args.shake_hz, "--shake-hz"),
-        rate_hz=_float(args.rate, "--rate"),
+        shakes=int_arg(args.shakes, "--shakes", 1, 50),
+        shake_hz=float_arg(args.shake_hz, "--shake-hz"),
+        rate_hz=float_arg(args.rate, "--rate"),
         realtime=args.realtime,
-        seed=_int(args.seed, "--seed", 0, 2**31 - 1),
+        seed=int_arg(args.seed, "--seed", 0, 2**31 - 1),
         backend_options=options,
     )
 
