@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hs_robot.arm import ArmModel
-from hs_robot.controllers import make_controller
+from hs_robot.controllers import HandTarget, make_controller
 from hs_robot.controllers.fuzzy import FuzzyController
 from hs_robot.controllers.fuzzy_logic import (
     INPUT_SETS,
@@ -196,3 +196,136 @@ def test_controller_accepts_custom_sets() -> None:
     assert ctl.curve.sets == sets  # type: ignore[attr-defined]
     with pytest.raises(ConfigError, match="sets"):
         make_controller("fuzzy", ARM, sets={"close": 0.3})
+
+
+def _pan_target(q0: np.ndarray, angle: float) -> np.ndarray:
+    """The hand at ``q0`` turned by ``angle`` about the pan axis (only the pan has an error)."""
+    hand = ARM.fk(q0).hand
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([c * hand[0] - s * hand[1], s * hand[0] + c * hand[1], hand[2]])
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 3])
+def test_substeps_stay_dead_beat_on_small_errors(substeps: int) -> None:
+    """With k substeps each evaluation sees the error against input_range / k, so a small pan
+    error is still removed within one frame (the per-evaluation gain does not shrink with h)."""
+    q0 = np.array([0.0, 0.9, 1.2, 0.3, 0.0])
+    ctl = make_controller("fuzzy", ARM, substeps=substeps)
+    res = ctl.solve(q0, _pan_target(q0, 0.01), 1.0 / 60.0)
+    assert res.q[0] - q0[0] == pytest.approx(0.01, abs=1e-12)
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 4])
+def test_substeps_keep_the_top_speed(substeps: int) -> None:
+    """A far error moves the pan by FastL's speed times the frame, however the frame is split."""
+    q0 = np.array([0.0, 0.9, 1.2, 0.3, 0.0])
+    dt = 1.0 / 60.0
+    ctl = make_controller("fuzzy", ARM, substeps=substeps)
+    res = ctl.solve(q0, _pan_target(q0, 1.0), dt)
+    expected = ctl.curve(-1.0) * ARM.max_speed[0] * dt
+    assert res.q[0] - q0[0] == pytest.approx(expected, rel=1e-9)
+    assert res.iterations == substeps
+
+
+def test_oriented_targets_take_the_oriented_substeps() -> None:
+    """Position-only targets run ``substeps`` sweeps, targets with a hand direction
+    ``oriented_substeps``."""
+    q0 = np.array([0.0, 0.9, 1.2, 0.3, 0.0])
+    pose = ARM.fk(np.array([0.2, 1.1, 1.0, -0.2, 0.3]))
+    ctl = make_controller("fuzzy", ARM, substeps=1, oriented_substeps=3)
+    assert ctl.solve(q0, pose.hand, 1.0 / 60.0).iterations == 1
+    oriented = HandTarget(pose.hand, normal=pose.palm_normal)
+    assert ctl.solve(q0, oriented, 1.0 / 60.0).iterations == 3
+
+
+@pytest.mark.parametrize("oriented", [False, True])
+def test_feedforward_leaves_static_approach_alone(oriented: bool) -> None:
+    """A constant target is approached exactly as without feed-forward (it needs a moving one)."""
+    pose = ARM.fk(np.array([0.3, 1.0, 1.3, -0.4, 0.2]))
+    target = HandTarget(pose.hand, normal=pose.palm_normal if oriented else None)
+    runs = []
+    for gain in (0.7, 0.0):
+        ctl = make_controller("fuzzy", ARM, feedforward=gain)
+        q = ARM.home.copy()
+        path = []
+        for _ in range(120):
+            q = ctl.step(q, target, 1.0 / 60.0)
+            path.append(q)
+        runs.append(np.array(path))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_feedforward_starts_from_the_damped_last_increment() -> None:
+    """A moving target is met from q + gain (q - q_prev): a target at the hand of that pose is
+    reached without any rule firing, while without feed-forward the arm falls short."""
+    dt = 1.0 / 60.0
+    q0 = np.array([0.1, 0.9, 1.2, 0.3, 0.0])
+    q1 = q0 + np.array([0.01, -0.02, 0.015, 0.01, 0.0])
+    results = {}
+    for gain in (0.7, 0.0):
+        ctl = make_controller("fuzzy", ARM, feedforward=gain)
+        ctl.solve(q0, ARM.fk(q1).hand, dt)
+        q_pred = q1 + 0.7 * (q1 - q0)
+        results[gain] = (ctl.solve(q1, ARM.fk(q_pred).hand, dt), q_pred)
+    res, q_pred = results[0.7]
+    np.testing.assert_allclose(res.q, q_pred, atol=1e-9)
+    assert res.position_error_m < 1e-9
+    assert results[0.0][0].position_error_m > 1e-4
+
+
+def test_feedforward_off_for_a_new_frame_period() -> None:
+    """The last increment predicts the next only at the same frame period."""
+    q0 = np.array([0.1, 0.9, 1.2, 0.3, 0.0])
+    q1 = q0 + np.array([0.01, -0.02, 0.015, 0.01, 0.0])
+    target = ARM.fk(q1 + 0.7 * (q1 - q0)).hand
+    ctl = make_controller("fuzzy", ARM)
+    ctl.solve(q0, ARM.fk(q1).hand, 1.0 / 60.0)
+    changed = ctl.solve(q1, target, 1.0 / 50.0)
+    fresh = make_controller("fuzzy", ARM).solve(q1, target, 1.0 / 50.0)
+    np.testing.assert_array_equal(changed.q, fresh.q)
+    ctl.reset()
+    ctl.solve(q0, ARM.fk(q1).hand, 1.0 / 60.0)
+    ctl.reset()
+    again = ctl.solve(q1, target, 1.0 / 60.0)
+    np.testing.assert_array_equal(again.q, make_controller("fuzzy", ARM).solve(q1, target,
+                                                                             1.0 / 60.0).q)
+
+
+def _track_mm(oriented: bool, **params: object) -> float:
+    """Mean position error [mm] over 3 s of a 2 Hz, +-35 mm vertical oscillation in front of the
+    shoulder (palm normal held horizontal if ``oriented``), after settling on its centre."""
+    centre = ARM.shoulder + 0.2 * ARM.forward_dir()
+    normal = np.cross([0.0, 0.0, 1.0], ARM.forward_dir()) if oriented else None
+    ctl = make_controller("fuzzy", ARM, **params)
+    q = ARM.home.copy()
+    for _ in range(300):
+        q = ctl.step(q, HandTarget(centre, normal), 1.0 / 60.0)
+    errors = []
+    for k in range(240):
+        p = centre + np.array([0.0, 0.0, 0.035 * math.sin(2.0 * math.pi * 2.0 * k / 60.0)])
+        res = ctl.solve(q, HandTarget(p, normal), 1.0 / 60.0)
+        q = res.q
+        if k >= 60:
+            errors.append(res.position_error_m)
+    return 1e3 * float(np.mean(errors))
+
+
+@pytest.mark.parametrize("oriented", [False, True])
+def test_feedforward_and_substeps_reduce_tracking_lag(oriented: bool) -> None:
+    """The leaky feed-forward follows a 2 Hz oscillation closer than the bare rate controller,
+    and (with an orientation) the second substep closer still."""
+    bare = _track_mm(oriented, feedforward=0.0, oriented_substeps=1)
+    fed = _track_mm(oriented, oriented_substeps=1)
+    assert fed < 0.95 * bare
+    if oriented:
+        assert _track_mm(True) < 0.8 * fed < 1.2
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("feedforward", -0.1), ("feedforward", 1.5), ("oriented_substeps", 0),
+    ("oriented_substeps", 2.0),
+])
+def test_bad_feedforward_and_substeps_rejected(field: str, value: object) -> None:
+    """Out-of-range feed-forward gains and substep counts raise a ConfigError naming the field."""
+    with pytest.raises(ConfigError, match=field):
+        make_controller("fuzzy", ARM, **{field: value})
