@@ -32,6 +32,11 @@ class MotionPath(abc.ABC):
     def sample(self, t: float) -> FloatArray:
         """(3,) position [m] at ``t`` seconds after the path's start."""
 
+    def sample_xyz(self, t: float) -> tuple[float, float, float]:
+        """:meth:`sample` as three floats [m] (per-frame callers then build no array)."""
+        x, y, z = self.sample(t).tolist()
+        return x, y, z
+
     @property
     def start(self) -> FloatArray:
         return self.sample(0.0)
@@ -54,10 +59,15 @@ class StaticTarget(MotionPath):
             raise ValueError(f"static target must be finite, got {p.tolist()}")
         p.setflags(write=False)
         self._p = p
+        x, y, z = p.tolist()
+        self._xyz = (x, y, z)
         self.duration = duration
 
     def sample(self, t: float) -> FloatArray:
         return self._p
+
+    def sample_xyz(self, t: float) -> tuple[float, float, float]:
+        return self._xyz
 
 
 class SplinePath(MotionPath):
@@ -103,12 +113,18 @@ class SplinePath(MotionPath):
         self._spline = make_interp_spline(u, pts, k=k)
 
     def sample(self, t: float) -> FloatArray:
-        s = min_jerk(t / self.duration)
         if self._line is not None:
-            (x, y, z), (dx, dy, dz) = self._line
-            return np.array((x + s * dx, y + s * dy, z + s * dz))
+            return np.array(self.sample_xyz(t))
+        s = min_jerk(t / self.duration)
         if self._spline is None:
             p0: FloatArray = self._p0.copy()
             return p0
         out: FloatArray = np.asarray(self._spline(s), dtype=np.float64)
         return out
+
+    def sample_xyz(self, t: float) -> tuple[float, float, float]:
+        if self._line is None:
+            return super().sample_xyz(t)
+        s = min_jerk(t / self.duration)
+        (x, y, z), (dx, dy, dz) = self._line
+        return x + s * dx, y + s * dy, z + s * dz

@@ -512,6 +512,21 @@ def solve3_sym(a00: float, a01: float, a02: float, a11: float, a12: float, a22: 
             (c02 * y0 + c12 * y1 + c22 * y2) * inv)
 
 
+def full_rank3(a00: float, a01: float, a02: float, a11: float, a12: float, a22: float,
+               det: float, tol2: float) -> bool:
+    """True if the symmetric positive semi-definite 3x3 A (with determinant ``det``) has its
+    smallest eigenvalue above ``tol2``.
+
+    The eigenvalue is needed only near the threshold: lambda_min >= 4 det / trace^2 (the other
+    two eigenvalues multiply to at most (trace / 2)^2), so when that bound clears twice the
+    threshold -- a margin far above the determinant's round-off -- the answer is already known.
+    """
+    tr = a00 + a11 + a22
+    if 2.0 * det > tol2 * tr * tr:
+        return True
+    return min_eigenvalue(a00, a01, a02, a11, a12, a22) > tol2
+
+
 def null_space_direction_step(j1: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[Vec3],
                               errs: Sequence[Vec3], free: Sequence[bool], q: Sequence[float],
                               lo: Sequence[float], hi: Sequence[float], tol: float
@@ -527,6 +542,8 @@ def null_space_direction_step(j1: Sequence[Vec3], axes: Sequence[Vec3], dirs: Se
     has full rank 3 with every singular value above ``tol``; otherwise None is returned so the
     caller can take the SVD path.
     """
+    # This runs every iteration of the JT orientation path: one pass in the common case (no
+    # joint pushed against the box), no per-pass index lists, the eigenvalue only when needed.
     n = len(q)
     ux = uy = uz = 0.0
     for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
@@ -534,58 +551,77 @@ def null_space_direction_step(j1: Sequence[Vec3], axes: Sequence[Vec3], dirs: Se
         uy += dz * ex - dx * ez
         uz += dx * ey - dy * ex
     h_all = [wx * ux + wy * uy + wz * uz for wx, wy, wz in axes]
+    tol2 = tol * tol
+    rng = range(n)
     active = list(free)
     step = [0.0] * n
-    for _ in range(n):
-        idx = [i for i in range(n) if active[i]]
-        if not idx:
-            return [0.0] * n
+    for _ in rng:
         a00 = a01 = a02 = a11 = a12 = a22 = 0.0
         y0 = y1 = y2 = 0.0
-        for i in idx:
-            x, y, z = j1[i]
-            a00 += x * x
-            a01 += x * y
-            a02 += x * z
-            a11 += y * y
-            a12 += y * z
-            a22 += z * z
-            h = h_all[i]
-            y0 += x * h
-            y1 += y * h
-            y2 += z * h
-        if min_eigenvalue(a00, a01, a02, a11, a12, a22) <= tol * tol:
+        anyactive = False
+        for i in rng:
+            if active[i]:
+                anyactive = True
+                x, y, z = j1[i]
+                a00 += x * x
+                a01 += x * y
+                a02 += x * z
+                a11 += y * y
+                a12 += y * z
+                a22 += z * z
+                h = h_all[i]
+                y0 += x * h
+                y1 += y * h
+                y2 += z * h
+        if not anyactive:
+            return [0.0] * n
+        # (J1 J1^T)^-1 J1 h by cofactors (A is well conditioned once full_rank3 holds).
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        if not full_rank3(a00, a01, a02, a11, a12, a22, det, tol2):
             return None
-        z0, z1, z2 = solve3_sym(a00, a01, a02, a11, a12, a22, (y0, y1, y2))
+        c11 = a00 * a22 - a02 * a02
+        c12 = a01 * a02 - a00 * a12
+        c22 = a00 * a11 - a01 * a01
+        inv = 1.0 / det
+        z0 = (c00 * y0 + c01 * y1 + c02 * y2) * inv
+        z1 = (c01 * y0 + c11 * y1 + c12 * y2) * inv
+        z2 = (c02 * y0 + c12 * y1 + c22 * y2) * inv
         step = [0.0] * n
         ox = oy = oz = 0.0
-        for i in idx:
-            x, y, z = j1[i]
-            g = h_all[i] - (x * z0 + y * z1 + z * z2)
-            step[i] = g
-            wx, wy, wz = axes[i]
-            ox += g * wx
-            oy += g * wy
-            oz += g * wz
+        for i in rng:
+            if active[i]:
+                x, y, z = j1[i]
+                g = h_all[i] - (x * z0 + y * z1 + z * z2)
+                step[i] = g
+                wx, wy, wz = axes[i]
+                ox += g * wx
+                oy += g * wy
+                oz += g * wz
         vv = 0.0
         for dx, dy, dz in dirs:
             vx, vy, vz = oy * dz - oz * dy, oz * dx - ox * dz, ox * dy - oy * dx
             vv += vx * vx + vy * vy + vz * vz
         alpha = (ox * ux + oy * uy + oz * uz) / vv if vv > 1e-300 else 0.0
-        step = [alpha * g for g in step]
-        blocked = [i for i in idx if (step[i] > 0.0 and q[i] >= hi[i])
-                   or (step[i] < 0.0 and q[i] <= lo[i])]
+        blocked = False
+        for i in rng:
+            if active[i]:
+                s = alpha * step[i]
+                step[i] = s
+                if (s > 0.0 and q[i] >= hi[i]) or (s < 0.0 and q[i] <= lo[i]):
+                    active[i] = False
+                    blocked = True
         if not blocked:
             break
-        for i in blocked:
-            active[i] = False
     scale = 1.0
     for x, d, a, b in zip(q, step, lo, hi):
         if d > 0.0 and x + d > b:
             scale = min(scale, max(b - x, 0.0) / d)
         elif d < 0.0 and x + d < a:
             scale = min(scale, max(x - a, 0.0) / -d)
-    return [scale * d for d in step]
+    return step if scale == 1.0 else [scale * d for d in step]
 
 
 def null_space_projector(jac: FloatArray, tol: float) -> FloatArray:

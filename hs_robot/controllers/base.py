@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import abc
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
@@ -22,35 +23,51 @@ from hs_robot.arm import ArmModel
 FloatArray = npt.NDArray[np.float64]
 
 
-def _as3(value: npt.ArrayLike, what: str) -> tuple[FloatArray, float, float, float]:
-    """A private copy of a 3-vector and its components (plain floats: cheaper checks)."""
+def _as3(value: npt.ArrayLike, what: str) -> tuple[float, float, float]:
+    """The components of a 3-vector as plain floats (cheaper checks than on an array)."""
+    if type(value) is np.ndarray and value.shape == (3,) and value.dtype == np.float64:
+        x, y, z = value.tolist()  # the common case: no intermediate copy
+        return x, y, z
     v = np.array(value, dtype=np.float64)
     if v.shape != (3,):
         v = v.reshape(-1)
         if v.shape != (3,):
             raise ValueError(f"{what} must have 3 components, got shape {v.shape}")
     x, y, z = v.tolist()
-    return v, x, y, z
+    return x, y, z
 
 
-def _vec3(value: npt.ArrayLike, what: str) -> FloatArray:
-    v, x, y, z = _as3(value, what)
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        raise ValueError(f"{what} must be finite, got {[x, y, z]}")
-    v.setflags(write=False)
+_PACK3 = struct.Struct("=3d").pack  # native doubles, as np.frombuffer reads them by default
+_FROMBUFFER = np.frombuffer
+
+
+def _frozen(x: float, y: float, z: float) -> FloatArray:
+    """A read-only (3,) float64 array: a view of immutable bytes, half the cost of building an
+    array and clearing its write flag (this runs for every target of every frame)."""
+    v: FloatArray = _FROMBUFFER(_PACK3(x, y, z))
     return v
 
 
-def _unit3(value: npt.ArrayLike, what: str) -> FloatArray:
-    _, x, y, z = _as3(value, what)
+def _vec3(x: float, y: float, z: float, what: str) -> FloatArray:
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"{what} must be finite, got {[x, y, z]}")
+    return _frozen(x, y, z)
+
+
+def _unit3(x: float, y: float, z: float, what: str) -> FloatArray:
     n = math.sqrt(x * x + y * y + z * z)
     if not math.isfinite(n):
         raise ValueError(f"{what} must be finite, got {[x, y, z]}")
     if n < 1e-9:
         raise ValueError(f"{what} must be a non-zero vector")
-    u = np.array((x / n, y / n, z / n))
-    u.setflags(write=False)
-    return u
+    return _frozen(x / n, y / n, z / n)
+
+
+def _floats3(value: Sequence[float], what: str) -> tuple[float, float, float]:
+    if len(value) != 3:
+        raise ValueError(f"{what} must have 3 components, got {len(value)}")
+    x, y, z = value
+    return float(x), float(y), float(z)
 
 
 @dataclass(frozen=True)
@@ -69,11 +86,37 @@ class HandTarget:
     finger: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position", _vec3(self.position, "target position"))
+        what = "target position"
+        object.__setattr__(self, "position", _vec3(*_as3(self.position, what), what))
         if self.normal is not None:
-            object.__setattr__(self, "normal", _unit3(self.normal, "target palm normal"))
+            what = "target palm normal"
+            object.__setattr__(self, "normal", _unit3(*_as3(self.normal, what), what))
         if self.finger is not None:
-            object.__setattr__(self, "finger", _unit3(self.finger, "target finger direction"))
+            what = "target finger direction"
+            object.__setattr__(self, "finger", _unit3(*_as3(self.finger, what), what))
+
+    @classmethod
+    def from_floats(cls, position: Sequence[float], normal: Sequence[float] | None = None,
+                    finger: Sequence[float] | None = None) -> HandTarget:
+        """A target from plain float triples, with the constructor's checks and results.
+
+        For targets built every frame from float arithmetic (the handshake's animations): it
+        skips the array conversions of the inputs and the dataclass machinery, which cost more
+        than the checks themselves.
+
+        Raises:
+            ValueError: a vector without 3 components, non-finite, or a zero direction.
+        """
+        out = object.__new__(cls)
+        what = "target position"
+        object.__setattr__(out, "position", _vec3(*_floats3(position, what), what))
+        n = None if normal is None else _unit3(*_floats3(normal, "target palm normal"),
+                                               "target palm normal")
+        object.__setattr__(out, "normal", n)
+        f = None if finger is None else _unit3(*_floats3(finger, "target finger direction"),
+                                               "target finger direction")
+        object.__setattr__(out, "finger", f)
+        return out
 
     @classmethod
     def of(cls, target: HandTarget | npt.ArrayLike) -> HandTarget:
@@ -81,6 +124,20 @@ class HandTarget:
         if isinstance(target, HandTarget):
             return target
         return cls(position=np.asarray(target, dtype=np.float64))
+
+    def with_position(self, position: Sequence[float]) -> HandTarget:
+        """This target's directions (shared: they are read-only) at another position, given
+        as three floats and checked like the constructor's [m].
+
+        Raises:
+            ValueError: a position without 3 components or not finite.
+        """
+        out = object.__new__(type(self))
+        what = "target position"
+        object.__setattr__(out, "position", _vec3(*_floats3(position, what), what))
+        object.__setattr__(out, "normal", self.normal)
+        object.__setattr__(out, "finger", self.finger)
+        return out
 
     @property
     def has_orientation(self) -> bool:

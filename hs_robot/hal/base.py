@@ -126,32 +126,37 @@ class Hal:
     def read(self) -> dict[str, FloatArray]:
         """Measured joint angles; the first read also seeds the previous command."""
         q = self.backend.read_positions()
+        last = self._last
         for name, v in q.items():
             if not math.isfinite(sum(v.tolist())):  # any NaN/inf makes the sum non-finite
                 raise SafetyError(f"arm {name}: non-finite measured position {v.tolist()}")
-            self._last.setdefault(name, np.array(v, dtype=np.float64))
+            if name not in last:
+                last[name] = np.array(v, dtype=np.float64)
         return q
 
     def send(self, targets: Mapping[str, npt.ArrayLike]) -> dict[str, FloatArray]:
         """Limit every arm's command, send them together, and return what was sent."""
-        if set(targets) != set(self.backend.arms):
-            raise SafetyError(f"targets for {sorted(targets)}, arms are {sorted(self.arms)}")
+        arms = self.backend.arms
+        if targets.keys() != arms.keys():
+            raise SafetyError(f"targets for {sorted(targets)}, arms are {sorted(arms)}")
         if not self._last:
             self.read()
+        last = self._last
+        stats = self.stats
         sent: dict[str, FloatArray] = {}
         # Limit all arms before sending any: a bad command for one arm sends nothing at all.
         for name, target in targets.items():
-            arm = self.arms[name]
-            res = limit_command(target, self._last[name], arm.limits, arm.max_speed, self.dt)
+            arm = arms[name]
+            res = limit_command(target, last[name], arm.limits, arm.max_speed, self.dt)
             if res.any_position_clamped:
-                self.stats.limit_violations += 1
-                self.stats.per_arm_limit_violations[name] += 1
+                stats.limit_violations += 1
+                stats.per_arm_limit_violations[name] += 1
             if res.any_speed_clamped:
-                self.stats.speed_clamps += 1
+                stats.speed_clamps += 1
             sent[name] = res.q
         self.backend.write_targets(sent)
-        self.stats.commands += 1
-        self._last.update(sent)
+        stats.commands += 1
+        last.update(sent)
         return sent
 
     def last_sent(self, name: str) -> FloatArray | None:

@@ -41,6 +41,9 @@ class MockBackend(Backend):
         initial = options.get("initial") or {}
         self._q = {k: np.array(initial.get(k, a.home), dtype=np.float64) for k, a in arms.items()}
         self._goal = {k: v.copy() for k, v in self._q.items()}
+        # Limits and speeds as float lists, read once: writes and advances run every frame.
+        self._limits = {k: a.limits.tolist() for k, a in arms.items()}
+        self._speeds = {k: a.max_speed.tolist() for k, a in arms.items()}
         self.connected = False
         self.torque = False
         self._torque_on_connect = bool(options.get("torque_on_connect", True))
@@ -70,27 +73,27 @@ class MockBackend(Backend):
         if not self.torque:
             raise TorqueDisabledError("mock: goal written while torque is off")
         for name, t in targets.items():
-            arm = self.arms[name]
             goal = np.array(t, dtype=np.float64)
-            for v, (lo, hi) in zip(goal.tolist(), arm.limits.tolist()):
+            values = goal.tolist()
+            for v, (lo, hi) in zip(values, self._limits[name]):
                 if not math.isfinite(v):
                     raise SafetyError(f"mock: non-finite goal for {name}")
                 if v < lo - 1e-9 or v > hi + 1e-9:
-                    raise SafetyError(f"mock: goal for {name} outside joint limits: "
-                                      f"{goal.tolist()}")
+                    raise SafetyError(f"mock: goal for {name} outside joint limits: {values}")
             self._goal[name] = goal
 
     def advance(self, dt: float) -> None:
         self.time += dt
         if not self.torque:
             return
-        for name, arm in self.arms.items():
+        present, goals = self._q, self._goal
+        for name, speeds in self._speeds.items():
             moved = []
-            for q, g, v in zip(self._q[name].tolist(), self._goal[name].tolist(),
-                               arm.max_speed.tolist()):
+            for q, g, v in zip(present[name].tolist(), goals[name].tolist(), speeds):
                 step = v * dt
-                moved.append(q + (step if g - q > step else -step if g - q < -step else g - q))
-            self._q[name] = np.array(moved, dtype=np.float64)
+                d = g - q
+                moved.append(q + (step if d > step else -step if d < -step else d))
+            present[name] = np.array(moved)  # Python floats: float64
 
     def safe_stop(self) -> None:
         self.safe_stops += 1

@@ -8,6 +8,7 @@ orientation) by time since the phase began.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -47,6 +48,9 @@ class ShakePath(MotionPath):
             raise ValueError(f"shake frequency must be > 0 Hz, got {frequency}")
         self.contact = np.array(contact, dtype=np.float64).reshape(3)
         self.shake = np.array(shake, dtype=np.float64).reshape(3)
+        cx, cy, cz = self.contact.tolist()
+        sx, sy, sz = self.shake.tolist()
+        self._contact_shake = ((cx, cy, cz), (sx, sy, sz))
         self.shakes = int(shakes)
         self.frequency = float(frequency)
         self.hold_before = float(hold_before)
@@ -75,6 +79,12 @@ class ShakePath(MotionPath):
     def sample(self, t: float) -> FloatArray:
         out: FloatArray = self.contact + self.level(t) * self.shake
         return out
+
+    def sample_xyz(self, t: float) -> tuple[float, float, float]:
+        # The same element-wise arithmetic as sample(), in floats.
+        (cx, cy, cz), (sx, sy, sz) = self._contact_shake
+        level = self.level(t)
+        return cx + level * sx, cy + level * sy, cz + level * sz
 
 
 class PartialAnimation:
@@ -107,8 +117,10 @@ class PartialAnimation:
             self._n1, self._f1 = (np.asarray(v, dtype=np.float64) for v in end_orientation)
         self._fixed = bool(np.allclose(self._n0, self._n1) and np.allclose(self._f0, self._f1))
         self._offset = None if offset is None else np.asarray(offset, dtype=np.float64)
+        self._offset_xyz = None if self._offset is None else tuple(self._offset.tolist())
         self._vecs = tuple(v.tolist() for v in (self._f0, self._f1, self._n0, self._n1))
         self._blend_time = path.duration if math.isfinite(path.duration) else 1.0
+        self._fixed_target: HandTarget | None = None
 
     @property
     def duration(self) -> float:
@@ -121,24 +133,51 @@ class PartialAnimation:
     def orientation(self, t: float) -> tuple[FloatArray, FloatArray]:
         if self._fixed:
             return self._n1, self._f1
+        n, f = self._orientation_floats(t)
+        return np.array(n), np.array(f)
+
+    def _orientation_floats(self, t: float) -> tuple[Sequence[float], Sequence[float]]:
+        """(palm normal, finger direction) at ``t`` as floats (what :meth:`orientation`
+        returns as arrays)."""
+        f0, f1, n0, n1 = self._vecs
+        if self._fixed:
+            return n1, f1
         s = min_jerk(t / self._blend_time)
         # Plain floats: this runs every frame for every arm.
-        f0, f1, n0, n1 = self._vecs
-        f = [a + s * (b - a) for a, b in zip(f0, f1)]
-        fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]) or 1.0
-        f = [c / fn for c in f]
-        n = [a + s * (b - a) for a, b in zip(n0, n1)]
-        d = n[0] * f[0] + n[1] * f[1] + n[2] * f[2]
-        n = [a - d * b for a, b in zip(n, f)]
-        nn = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) or 1.0
-        return np.array([c / nn for c in n]), np.array(f)
+        fx, fy, fz = f0[0] + s * (f1[0] - f0[0]), f0[1] + s * (f1[1] - f0[1]), \
+            f0[2] + s * (f1[2] - f0[2])
+        fn = math.sqrt(fx * fx + fy * fy + fz * fz) or 1.0
+        fx, fy, fz = fx / fn, fy / fn, fz / fn
+        nx, ny, nz = n0[0] + s * (n1[0] - n0[0]), n0[1] + s * (n1[1] - n0[1]), \
+            n0[2] + s * (n1[2] - n0[2])
+        d = nx * fx + ny * fy + nz * fz
+        nx, ny, nz = nx - d * fx, ny - d * fy, nz - d * fz
+        nn = math.sqrt(nx * nx + ny * ny + nz * nz) or 1.0
+        return (nx / nn, ny / nn, nz / nn), (fx, fy, fz)
+
+    def _position_xyz(self, t: float) -> tuple[float, float, float]:
+        x, y, z = self.path.sample_xyz(t)
+        if self._offset_xyz is not None:
+            ox, oy, oz = self._offset_xyz
+            return x + ox, y + oy, z + oz
+        return x, y, z
+
+    def position(self, t: float) -> FloatArray:
+        """(3,) the target position at ``t`` [m] (``target(t).position``)."""
+        return np.array(self._position_xyz(t))
 
     def target(self, t: float) -> HandTarget:
-        p = self.path.sample(t)
-        if self._offset is not None:
-            p = p + self._offset
-        n, f = self.orientation(t)
-        return HandTarget(position=p, normal=n, finger=None if self.free_finger else f)
+        # From floats: the path, the offset and the blend are float arithmetic, and
+        # HandTarget.from_floats applies the constructor's checks without array round trips.
+        # A fixed orientation is normalised once; each frame's target shares its directions.
+        if self._fixed_target is not None:
+            return self._fixed_target.with_position(self._position_xyz(t))
+        n, f = self._orientation_floats(t)
+        target = HandTarget.from_floats(self._position_xyz(t), n,
+                                        None if self.free_finger else f)
+        if self._fixed:
+            self._fixed_target = target
+        return target
 
 
 def line(start: npt.ArrayLike, end: npt.ArrayLike, duration: float) -> SplinePath:

@@ -34,6 +34,14 @@ KIND = "handshake"
 GATE_GRIP = "grip"
 SHARED_PATH = "shake_path"
 SHARED_PLAN = "plan"
+# Phase groups as module constants: looking members up on the Enum class costs ~0.2 us each,
+# and the phase tests run for both characters on every frame.
+_N1, _N2, _D = Phase.N1, Phase.N2, Phase.D
+_APPROACH = (Phase.A1, Phase.A2)
+_SHAKE = (Phase.S1, Phase.S2)
+_RETREAT = (Phase.R1, Phase.R2)
+_SHAKE_TAGS = frozenset({"shake"})
+_NO_TAGS: frozenset[str] = frozenset()
 
 
 @dataclass(frozen=True)
@@ -172,8 +180,8 @@ class HandshakeInteraction(Interaction):
         for name, p in ps.items():  # pass 1: sense and publish
             p.pose = PoseView(p.character.arm, q[name])
             self.arbiter.publish(name, {"pose": p.pose, "character": p.character})
-            if p.phase in (Phase.A1, Phase.A2) and p.anim.finished(p.local(t)):
-                err = float(np.linalg.norm(p.pose.hand - p.anim.target(p.anim.duration).position))
+            if p.fsm.state in _APPROACH and p.anim.finished(p.local(t)):
+                err = float(np.linalg.norm(p.pose.hand - p.anim.position(p.anim.duration)))
                 late = p.local(t) >= p.anim.duration + self.timing.arrive_timeout
                 if err <= self.timing.arrive_tolerance * p.character.scale or late:
                     self.arbiter.arrive(name, GATE_GRIP)
@@ -189,12 +197,13 @@ class HandshakeInteraction(Interaction):
 
     @property
     def tags(self) -> frozenset[str]:
-        if all(p.phase.kind == "shake" for p in self._p.values()):
-            return frozenset({"shake"})
-        return frozenset()
+        if all(p.fsm.state in _SHAKE for p in self._p.values()):  # kind "shake"
+            return _SHAKE_TAGS
+        return _NO_TAGS
 
     def phase_labels(self) -> dict[str, str]:
-        return {name: p.phase.value for name, p in self._p.items()}
+        # _value_ (the member's value, as Enum documents it) skips the property machinery.
+        return {name: p.fsm.state._value_ for name, p in self._p.items()}
 
     def phase_history(self) -> dict[str, list[tuple[str, float]]]:
         return {name: [(ph.value, t) for ph, t in p.fsm.history] for name, p in self._p.items()}
@@ -218,7 +227,7 @@ class HandshakeInteraction(Interaction):
         ph = p.phase
         arb = self.arbiter
         partner = self.names[1] if p.name == self.names[0] else self.names[0]
-        if ph is Phase.N1:
+        if ph is _N1:
             if p.anim.label == "return":  # refused: back to neutral, then done
                 if p.anim.finished(local):
                     p.anim = self._hold_neutral(p)
@@ -226,7 +235,7 @@ class HandshakeInteraction(Interaction):
             elif not p.finished and t >= tm.start_delay:
                 p.enter(Phase.D, t, self._dummy(p))
                 arb.invite(p.name, partner, KIND, t)
-        elif ph is Phase.N2 and not p.finished:
+        elif ph is _N2 and not p.finished:
             inv = arb.pending_for(p.name)
             if inv is not None and t >= inv.t_sent + tm.response_delay:
                 arb.answer(p.name, not self.refuse, t)
@@ -235,22 +244,22 @@ class HandshakeInteraction(Interaction):
                     self.outcome = "refused"
                 else:
                     p.enter(Phase.A2, t, self._approach(p))
-        elif ph is Phase.D:
+        elif ph is _D:
             inv = arb.invitation_of(p.name)
             if inv is None or inv.state is InvitationState.REFUSED:
                 p.enter(Phase.N1, t, self._to_neutral(p, tm.retreat, "return"))
             elif inv.state is InvitationState.ACCEPTED and p.anim.finished(local):
                 p.enter(Phase.A1, t, self._approach(p))
-        elif ph in (Phase.A1, Phase.A2):
+        elif ph in _APPROACH:
             if arb.gate_open(p.name, GATE_GRIP):
                 p.enter(Phase.S1 if p.initiator else Phase.S2, t, self._shake(p, t))
-        elif ph in (Phase.S1, Phase.S2):
+        elif ph in _SHAKE:
             if p.anim.finished(local):
                 p.enter(Phase.R1 if p.initiator else Phase.R2, t,
                         self._to_neutral(p, tm.retreat, "retreat"))
                 if self.outcome == "pending":
                     self.outcome = "shook"
-        elif ph in (Phase.R1, Phase.R2) and p.anim.finished(local):
+        elif ph in _RETREAT and p.anim.finished(local):
             p.enter(Phase.N1 if p.initiator else Phase.N2, t, self._hold_neutral(p))
             p.finished = True
             arb.end(p.name, t)
