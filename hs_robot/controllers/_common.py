@@ -170,8 +170,9 @@ def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | n
         y = base + step
         hi.append(a if y < a else b if y > b else y)
     px, py, pz = tgt.position.tolist()
-    return Frame(tgt, (px, py, pz), _vec(tgt.normal), _vec(tgt.finger), q_in, start, lo, hi,
-                 dt)
+    # tuple.__new__: the generated NamedTuple constructor is a Python call (this runs every step).
+    return tuple.__new__(Frame, (tgt, (px, py, pz), _vec(tgt.normal), _vec(tgt.finger), q_in,
+                                 start, lo, hi, dt))
 
 
 _LIMIT_CACHE: dict[int, tuple[list[float], list[float], list[float], ArmModel]] = {}
@@ -258,7 +259,7 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
             if chain is None:
                 chain = arm.chain(qo)
             reachable = not stalled(arm, chain, qo, (ex, ey, ez), err)
-    return StepResult(out, reachable, iterations, err)
+    return tuple.__new__(StepResult, (out, reachable, iterations, err))
 
 
 #: A solver whose joints all moved less than this fraction of their per-frame speed limit has come
@@ -358,53 +359,17 @@ class Predictor:
         if (prev is None or self._target == frame.position
                 or abs(frame.dt - self._dt) > 1e-6 * self._dt):
             return list(q)
-        return [clamp(2.0 * x - p, a, b) for x, p, a, b in zip(q, prev, frame.lo, frame.hi)]
+        guess: list[float] = []
+        for x, p, a, b in zip(q, prev, frame.lo, frame.hi):
+            y = 2.0 * x - p
+            guess.append(a if y < a else b if y > b else y)
+        return guess
 
     def update(self, frame: Frame) -> None:
         """Remember this frame (call once the step has succeeded)."""
         self._q = frame.q
         self._target = frame.position
         self._dt = frame.dt
-
-
-# --- tasks as arrays (orientation paths) ---------------------------------------------------------
-def position_task(chain: Chain, target: Vec3) -> tuple[FloatArray, FloatArray]:
-    """(3, n) hand-point Jacobian [m/rad] and (3,) position error target - hand [m]."""
-    # Plain-float cross products, one array at the end: np.cross on (n, 3) costs ~30 us.
-    hx, hy, hz = chain.hand
-    rows: list[list[float]] = [[], [], []]
-    for (px, py, pz), (wx, wy, wz) in zip(chain.positions, chain.axes):
-        rx, ry, rz = hx - px, hy - py, hz - pz
-        rows[0].append(wy * rz - wz * ry)
-        rows[1].append(wz * rx - wx * rz)
-        rows[2].append(wx * ry - wy * rx)
-    return (np.array(rows, dtype=np.float64),
-            np.array((target[0] - hx, target[1] - hy, target[2] - hz), dtype=np.float64))
-
-
-def orientation_task(arm: ArmModel, chain: Chain, normal: Vec3 | None, finger: Vec3 | None
-                     ) -> tuple[FloatArray, FloatArray]:
-    """(k, n) Jacobian [1/rad] and (k,) error of the hand-direction task, k = 3 or 6.
-
-    Each requested direction d (palm normal, finger) contributes the error d_target - d and the
-    Jacobian columns axis_i x d; the error vanishes exactly when the hand points as asked.
-    """
-    n_now, f_now = arm.hand_rotation_axes(chain.rotation)
-    rows: list[list[float]] = []
-    errors: list[float] = []
-    for want, now in ((normal, n_now), (finger, f_now)):
-        if want is not None:
-            dx, dy, dz = now
-            r0: list[float] = []
-            r1: list[float] = []
-            r2: list[float] = []
-            for wx, wy, wz in chain.axes:
-                r0.append(wy * dz - wz * dy)
-                r1.append(wz * dx - wx * dz)
-                r2.append(wx * dy - wy * dx)
-            rows += (r0, r1, r2)
-            errors += (want[0] - dx, want[1] - dy, want[2] - dz)
-    return np.array(rows, dtype=np.float64), np.array(errors, dtype=np.float64)
 
 
 # --- coordinate-wise sweeps (CCD, fuzzy) ---------------------------------------------------------
@@ -683,12 +648,3 @@ def null_space_step(j1: FloatArray, j2: FloatArray, e2: FloatArray, free: npt.ND
         active &= ~blocked
     out: FloatArray = fit_scale(q, step, lo, hi) * step
     return out
-
-
-def clamp_norm(v: FloatArray, limit: float) -> FloatArray:
-    """``v`` scaled down to norm ``limit`` if longer."""
-    n = float(np.linalg.norm(v))
-    if n > limit:
-        out: FloatArray = v * (limit / n)
-        return out
-    return v

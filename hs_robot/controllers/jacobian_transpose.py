@@ -12,7 +12,8 @@ out of the gradient first, so alpha is computed for the motion that can actually
 
 Orientation (palm normal / finger direction) is a secondary task: its gradient is projected onto
 the null space of the position Jacobian and gets its own Buss step, so the position keeps
-priority. Position-only targets run in plain floats (the hot path); orientation targets use numpy.
+priority. Both paths run in plain floats (numpy's per-call overhead dominates on 3-vectors); numpy
+only serves the SVD projector where the position Jacobian is rank deficient.
 """
 
 from __future__ import annotations
