@@ -7,6 +7,7 @@ orientation) by time since the phase began.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 
@@ -63,6 +64,7 @@ class ShakePath(MotionPath):
         self._levels = levels
         self._starts = [self.hold_before + sum(durations[:i]) for i in range(len(durations))]
         self._durations = durations
+        self._ends = [t0 + d for t0, d in zip(self._starts, durations)]
         self.shake_time = self.shakes * period
         self.duration = self.hold_before + self.shake_time + self.hold_after
 
@@ -70,11 +72,12 @@ class ShakePath(MotionPath):
         """Offset along the shake vector at ``t``, as a fraction of its length (-0.5..0.5)."""
         if t <= self.hold_before:
             return 0.0
-        for i, (t0, d) in enumerate(zip(self._starts, self._durations)):
-            if t < t0 + d:
-                a, b = self._levels[i], self._levels[i + 1]
-                return a + (b - a) * 0.5 * (1.0 - math.cos(math.pi * (t - t0) / d))
-        return 0.0
+        i = bisect.bisect_right(self._ends, t)  # the first segment ending after t
+        if i == len(self._ends):
+            return 0.0
+        t0, d = self._starts[i], self._durations[i]
+        a, b = self._levels[i], self._levels[i + 1]
+        return a + (b - a) * 0.5 * (1.0 - math.cos(math.pi * (t - t0) / d))
 
     def sample(self, t: float) -> FloatArray:
         out: FloatArray = self.contact + self.level(t) * self.shake
