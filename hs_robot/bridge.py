@@ -19,7 +19,7 @@ import numpy as np
 from hs_robot.config import check_float
 from hs_robot.controllers import Controller
 from hs_robot.errors import HsRobotError
-from hs_robot.hal import Hal
+from hs_robot.hal import Backend, Hal
 from hs_robot.interaction import FloatArray, Interaction
 from hs_robot.recording import Recorder
 
@@ -120,22 +120,8 @@ class Bridge:
             homing, missed = self._home()
             frames, m = self._loop()
             missed += m
-        except KeyboardInterrupt:
-            fault = "interrupted (Ctrl-C)"
-        except Terminated:
-            fault = "terminated (SIGTERM)"
-        except HsRobotError as exc:
-            fault = f"{type(exc).__name__}: {exc}"
-        except Exception as exc:  # a bug must still leave the arms safe and the data written
-            log.exception("unexpected error in the bridge loop")
-            fault = f"unexpected {type(exc).__name__}: {exc}"
-        if fault is not None:
-            log.error("run stopped: %s; bringing the arms to their safe state", fault)
-            try:
-                self.hal.backend.safe_stop()
-            except Exception as exc:  # the stop is attempted; report, do not mask the fault
-                log.error("safe stop failed: %s", exc)
-                fault += f"; safe stop failed: {exc}"
+        except (Exception, KeyboardInterrupt) as exc:  # any fault, Ctrl-C, SIGTERM, a bug
+            fault = stop_safely(self.hal.backend, exc)
         return BridgeResult(
             completed=fault is None and self.interaction.done,
             fault=fault,
@@ -148,34 +134,10 @@ class Bridge:
 
     # --- internals ------------------------------------------------------------------------------
     def _home(self) -> tuple[int, int]:
-        """Move every arm to its home pose in joint space, through the safe path.
-
-        Homing ends once home has been commanded and each arm is within ``homing_tolerance`` of
-        it or has come to rest (a loaded real servo settles a little off its goal).
-        """
+        """Move every arm to its home pose first (see :func:`move_to`)."""
         cfg = self.config
-        hal = self.hal
-        backend = hal.backend
-        pacer = _Pacer(cfg.dt, self.realtime)
-        q = hal.read()
-        home = {name: arm.home for name, arm in hal.arms.items()}
-        frames = still = 0
-        while True:
-            off = max(float(np.max(np.abs(q[n] - home[n]))) for n in q)
-            if off <= cfg.homing_tolerance or still >= _SETTLE_FRAMES:
-                break
-            if frames * cfg.dt > cfg.homing_timeout:
-                raise HsRobotError(f"arms did not reach their start pose within "
-                                   f"{cfg.homing_timeout:g} s ({off:.3f} rad off)")
-            sent = hal.send(home)
-            backend.advance(cfg.dt)
-            frames += 1
-            pacer.wait()
-            q_prev, q = q, hal.read()
-            commanded = all(np.array_equal(sent[n], home[n]) for n in sent)
-            moved = max(float(np.max(np.abs(q[n] - q_prev[n]))) for n in q)
-            still = still + 1 if commanded and moved < _REST_STEP else 0
-        return frames, pacer.missed
+        return move_to(self.hal, {name: arm.home for name, arm in self.hal.arms.items()},
+                       cfg.dt, self.realtime, cfg.homing_tolerance, cfg.homing_timeout)
 
     def _loop(self) -> tuple[int, int]:
         cfg = self.config
@@ -185,7 +147,7 @@ class Bridge:
         inter = self.interaction
         ctls = self.controllers
         rec = self.recorder
-        pacer = _Pacer(dt, self.realtime)
+        pacer = Pacer(dt, self.realtime)
         max_frames = math.ceil(cfg.max_duration / dt)
         next_health = 0.0
         perf = time.perf_counter_ns
@@ -217,8 +179,9 @@ class Bridge:
         return k, pacer.missed
 
 
-class _Pacer:
-    """Wall-clock pacing for realtime runs; a no-op in simulated time."""
+class Pacer:
+    """Wall-clock pacing for realtime runs (counting missed deadlines); a no-op in simulated
+    time."""
 
     def __init__(self, dt: float, realtime: bool) -> None:
         self.dt = dt
@@ -236,3 +199,62 @@ class _Pacer:
             return
         time.sleep(self._next - now)
         self._next += self.dt
+
+
+def fault_text(exc: BaseException) -> str:
+    """How a run-ending exception is named in reports."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (Ctrl-C)"
+    if isinstance(exc, Terminated):
+        return "terminated (SIGTERM)"
+    if isinstance(exc, HsRobotError):
+        return f"{type(exc).__name__}: {exc}"
+    log.error("unexpected error in the loop", exc_info=exc)  # a bug: keep its traceback
+    return f"unexpected {type(exc).__name__}: {exc}"
+
+
+def stop_safely(backend: Backend, exc: BaseException) -> str:
+    """Bring ``backend``'s arms to their safe state after ``exc`` ended a loop; the fault text
+    (with a failed safe stop appended, which is reported, never raised over the fault)."""
+    fault = fault_text(exc)
+    log.error("run stopped: %s; bringing the arms to their safe state", fault)
+    try:
+        backend.safe_stop()
+    except Exception as stop_exc:
+        log.error("safe stop failed: %s", stop_exc)
+        fault += f"; safe stop failed: {stop_exc}"
+    return fault
+
+
+def move_to(hal: Hal, pose: Mapping[str, FloatArray], dt: float, realtime: bool,
+            tolerance: float, timeout: float) -> tuple[int, int]:
+    """Move every arm to ``pose`` in joint space through the safe path (speed-limited).
+
+    Ends once ``pose`` has been commanded and each arm is within ``tolerance`` [rad] of it or has
+    come to rest (a loaded real servo settles a little off its goal).
+
+    Returns:
+        (frames used, missed deadlines).
+
+    Raises:
+        HsRobotError: not there after ``timeout`` seconds.
+    """
+    backend = hal.backend
+    pacer = Pacer(dt, realtime)
+    q = hal.read()
+    frames = still = 0
+    while True:
+        off = max(float(np.max(np.abs(q[n] - pose[n]))) for n in q)
+        if off <= tolerance or still >= _SETTLE_FRAMES:
+            return frames, pacer.missed
+        if frames * dt > timeout:
+            raise HsRobotError(f"arms did not reach their start pose within {timeout:g} s "
+                               f"(still {off:.3f} rad = {math.degrees(off):.2f} deg off)")
+        sent = hal.send(pose)
+        backend.advance(dt)
+        frames += 1
+        pacer.wait()
+        q_prev, q = q, hal.read()
+        commanded = all(np.array_equal(sent[n], pose[n]) for n in sent)
+        moved = max(float(np.max(np.abs(q[n] - q_prev[n]))) for n in q)
+        still = still + 1 if commanded and moved < _REST_STEP else 0

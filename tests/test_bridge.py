@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hs_robot.bridge import Bridge, BridgeConfig, _Pacer
+from hs_robot.bridge import Bridge, BridgeConfig, Pacer
 from hs_robot.controllers import HandTarget, make_controller
 from hs_robot.errors import ConfigError
 from hs_robot.hal import Hal
@@ -19,7 +19,7 @@ from hs_robot.interaction import Interaction
 
 def test_realtime_pacer_never_runs_ahead_of_the_clock() -> None:
     """Paced frames take at least their period each (sleeping can only make them later)."""
-    pacer = _Pacer(0.005, realtime=True)
+    pacer = Pacer(0.005, realtime=True)
     t0 = time.perf_counter()
     for _ in range(10):
         pacer.wait()
@@ -28,7 +28,7 @@ def test_realtime_pacer_never_runs_ahead_of_the_clock() -> None:
 
 def test_overrunning_frames_count_as_missed_deadlines() -> None:
     """A frame whose work exceeds the period is counted as a missed deadline."""
-    pacer = _Pacer(0.001, realtime=True)
+    pacer = Pacer(0.001, realtime=True)
     for _ in range(3):
         time.sleep(0.003)
         pacer.wait()
@@ -37,7 +37,7 @@ def test_overrunning_frames_count_as_missed_deadlines() -> None:
 
 def test_simulated_time_does_not_sleep() -> None:
     """Without realtime the pacer never waits and never misses."""
-    pacer = _Pacer(10.0, realtime=False)
+    pacer = Pacer(10.0, realtime=False)
     t0 = time.perf_counter()
     pacer.wait()
     assert time.perf_counter() - t0 < 1.0 and pacer.missed == 0

@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from hs_robot.arm import ArmDescription, ArmModel
 from hs_robot.config import check_float
-from hs_robot.errors import ConfigError, HsRobotError, SafetyError
+from hs_robot.errors import ConfigError
 
 log = logging.getLogger(__name__)
 EXIT_FAULT = 1
@@ -213,7 +213,7 @@ def replay_recording(
     :func:`hs_robot.cli.common.sigterm_unwinds`) bring the arms to their safe state and are
     returned in ``fault``.
     """
-    from hs_robot.bridge import Terminated
+    from hs_robot.bridge import Pacer, move_to, stop_safely
     from hs_robot.hal import Hal, backend_class
 
     opts = options or ReplayOptions()
@@ -237,9 +237,10 @@ def replay_recording(
     try:
         try:
             start = {name: arm.clip(meas[name][0]) for name, arm in arms.items()}
-            homing, missed = _home(hal, start, dt, realtime, opts)
+            homing, missed = move_to(hal, start, dt, realtime, opts.home_tolerance,
+                                     opts.home_timeout)
             base_limits, base_speed = hal.stats.limit_violations, hal.stats.speed_clamps
-            pacer = _Pacer(dt, realtime)
+            pacer = Pacer(dt, realtime)
             next_health = 0.0
             shake = frozenset({"shake"})
             for k in range(frames_total):
@@ -259,22 +260,8 @@ def replay_recording(
                     next_health = t + opts.health_period
                 pacer.wait()
             missed += pacer.missed
-        except KeyboardInterrupt:
-            fault = "interrupted (Ctrl-C)"
-        except Terminated:
-            fault = "terminated (SIGTERM)"
-        except HsRobotError as exc:
-            fault = f"{type(exc).__name__}: {exc}"
-        except Exception as exc:  # a bug must still leave the arms safe
-            log.exception("unexpected error during the replay")
-            fault = f"unexpected {type(exc).__name__}: {exc}"
-        if fault is not None:
-            log.error("replay stopped: %s; bringing the arms to their safe state", fault)
-            try:
-                dev.safe_stop()
-            except Exception as exc:  # the stop is attempted; report, do not mask the fault
-                log.error("safe stop failed: %s", exc)
-                fault += f"; safe stop failed: {exc}"
+        except (Exception, KeyboardInterrupt) as exc:  # any fault, Ctrl-C, SIGTERM, a bug
+            fault = stop_safely(dev, exc)
     finally:
         dev.disconnect()
     compared = sent > 0
@@ -293,46 +280,6 @@ def replay_recording(
         fault=fault,
         wall_time_s=time.perf_counter() - wall0,
     )
-
-
-def _home(hal: Any, start: Mapping[str, FloatArray], dt: float, realtime: bool,
-          opts: ReplayOptions) -> tuple[int, int]:
-    """Bring every arm to ``start`` through the safe path (speed-limited); frames, misses."""
-    pacer = _Pacer(dt, realtime)
-    q = hal.read()
-    frames = 0
-    while any(float(np.max(np.abs(q[n] - start[n]))) > opts.home_tolerance for n in start):
-        if frames * dt > opts.home_timeout:
-            err = max(float(np.max(np.abs(q[n] - start[n]))) for n in start)
-            raise SafetyError(f"arms did not reach the recording's start pose within "
-                              f"{opts.home_timeout:g} s (still {math.degrees(err):.2f} deg off)")
-        hal.send(start)
-        hal.backend.advance(dt)
-        frames += 1
-        pacer.wait()
-        q = hal.read()
-    return frames, pacer.missed
-
-
-class _Pacer:
-    """Wall-clock pacing for realtime replays; a no-op in simulated time."""
-
-    def __init__(self, dt: float, realtime: bool) -> None:
-        self.dt = dt
-        self.realtime = realtime
-        self.missed = 0
-        self._next = time.perf_counter() + dt
-
-    def wait(self) -> None:
-        if not self.realtime:
-            return
-        now = time.perf_counter()
-        if now > self._next:
-            self.missed += 1
-            self._next = now + self.dt  # re-anchor rather than catch up with a burst
-            return
-        time.sleep(self._next - now)
-        self._next += self.dt
 
 
 # --- the command --------------------------------------------------------------------------------
