@@ -50,11 +50,13 @@ def _run(tmp_path: Path, *extra: str) -> dict[str, Any]:
 
 def test_bench_reports_rate_limit_and_ratio_for_two_buses(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """With no ports file the bench starts the emulator itself, runs both arms on the default
-    two buses, and reports loop_hz, limit_hz (the slowest bus's limit for that configuration)
-    and their ratio, with per-bus detail and no failed read."""
+    """With no ports file the bench starts the emulator itself (one process per bus), runs both
+    arms on the default two buses, and reports loop_hz, limit_hz (the slowest bus's limit for
+    that configuration) and their ratio, with per-bus detail, the bus processes' CPU time and no
+    failed read."""
     r = _run(tmp_path)
-    assert r["emulator"] == "in-process"
+    assert r["emulator"] == "one process per bus"
+    assert r["cpu_ms_per_cycle"]["emulator"] > 0.0
     assert r["arms"] == ["left", "right"]
     assert r["config"] == str(default_config_path())
     loop, limit, ratio = r["loop_hz"], r["limit_hz"], r["ratio"]
@@ -72,9 +74,11 @@ def test_bench_reports_rate_limit_and_ratio_for_two_buses(
 
 def test_bench_on_one_shared_bus_counts_twelve_servos(tmp_path: Path) -> None:
     """On the shared-bus config both arms' twelve servos are on one bus, so the limit is that
-    bus's 12-servo cycle, and plain sync read can be forced."""
+    bus's 12-servo cycle; plain sync read and the in-process emulator can be chosen."""
     cfg = firmware_config_dir() / "koch_v1_1_shared_bus.toml"
-    r = _run(tmp_path, "--config", str(cfg), "--sync-read", "plain")
+    r = _run(tmp_path, "--config", str(cfg), "--sync-read", "plain", "--emulator", "threads")
+    assert r["emulator"] == "in-process"
+    assert r["cpu_ms_per_cycle"]["emulator"] > 0.0
     buses = r["buses"]
     assert list(buses) == ["shared"]
     b = buses["shared"]

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import signal
+import struct
 import subprocess
 import sys
 import threading
@@ -18,10 +20,28 @@ import pytest
 from dxl_fixtures import EmulatorFixture, dxl_emulator, dxl_emulator_factory  # noqa: F401
 
 from hs_robot.dynamixel.config import default_config_path
-from hs_robot.dynamixel.emulator import EmulatedServo, Emulator, parse_faults
-from hs_robot.dynamixel.protocol import ALERT_BIT, ErrorCode, HardwareError
+from hs_robot.dynamixel.emulator import (
+    EmulatedBus,
+    EmulatedServo,
+    Emulator,
+    EmulatorProcesses,
+    parse_faults,
+)
+from hs_robot.dynamixel.emulator.bus import crc16_words, fast_status_packet, status_packet
+from hs_robot.dynamixel.protocol import (
+    ALERT_BIT,
+    ErrorCode,
+    HardwareError,
+    Instruction,
+    Packet,
+    PacketParser,
+    build_fast_status,
+    build_instruction,
+    build_status,
+    crc16,
+)
 from hs_robot.dynamixel.tables import get_table
-from hs_robot.errors import ConfigError
+from hs_robot.errors import ConfigError, UnknownNameError
 
 XL430 = get_table("XL430-W250")
 XL330 = get_table("XL330-M288")
@@ -589,3 +609,128 @@ def test_stale_goal_jump_after_moving_by_hand() -> None:
     servo.write(A["torque_enable"], b"\x01", clock.t)
     clock.t = 5.0
     assert servo.present_position == 2048
+
+
+def test_lazy_motion_matches_motion_advanced_at_every_packet() -> None:
+    """A servo whose motion is advanced only when it is written or read follows, within a tick,
+    the same trajectory as one advanced every millisecond, goal changes included."""
+    def make() -> tuple[EmulatedServo, _Clock]:
+        servo, clock = _servo_on_clock()
+        for name, value in (("profile_velocity", 100), ("profile_acceleration", 50),
+                            ("torque_enable", 1)):
+            servo.write(A[name], XL330[name].encode(value).to_bytes(XL330[name].size, "little"),
+                        0.0)
+        return servo, clock
+
+    eager, eager_clock = make()
+    lazy, lazy_clock = make()
+    goals = {1: 3000, 137: 2500, 300: 3500, 550: 1000}  # ms -> ticks
+    diffs = []
+    for ms in range(1, 3001):
+        t = ms / 1000.0
+        if ms in goals:
+            for s in (eager, lazy):
+                assert s.write(A["goal_position"], goals[ms].to_bytes(4, "little"), t) == 0
+        eager.update(t)
+        if ms % 50 == 0:
+            eager_clock.t = lazy_clock.t = t
+            diffs.append(abs(eager.present_position - lazy.present_position))
+    assert lazy.present_position == 1000 and max(diffs) <= 1
+
+
+def _hand_bus(*rdt: int) -> tuple[EmulatedBus, _Clock]:
+    """Servos 1..len(rdt) (XL330, 1 Mbit/s) with those Return Delay Times on a bus with no pty,
+    a hand-driven clock and a 1 ms latency timer."""
+    clock = _Clock()
+    lock = threading.RLock()
+    servos = []
+    for i, r in enumerate(rdt, start=1):
+        s = EmulatedServo(XL330, i, 3, clock=clock, lock=lock, start_ticks=2000 + i)
+        s.set_register("return_delay_time", r)
+        servos.append(s)
+    return EmulatedBus("hand", 1_000_000, servos, lock=lock, clock=clock, t0=0.0,
+                       latency_s=1e-3), clock
+
+
+def _packet(inst: int, params: bytes) -> Packet:
+    return PacketParser().feed(build_instruction(0xFE, inst, params))[0]
+
+
+def test_reply_time_counts_from_the_instruction_arrival() -> None:
+    """A fast sync read right behind a sync write is answered at arrival + the write's, the
+    read's and the reply's wire time + return delays + latency timer, whatever the clock reads
+    while the emulator works (its processing is absorbed, not added)."""
+    bus, clock = _hand_bus(0, 0, 0, 0, 0, 0)
+    ids = bytes(range(1, 7))
+    write = _packet(Instruction.SYNC_WRITE, struct.pack("<HH", A["goal_position"], 4)
+                    + b"".join(bytes((i,)) + struct.pack("<i", 2000 + i) for i in ids))
+    read = _packet(Instruction.FAST_SYNC_READ, struct.pack("<HH", A["present_position"], 4)
+                   + ids)
+    assert len(write.raw) == 14 + 5 * 6 and len(read.raw) == 14 + 6
+    clock.t = 99.0  # the emulator's own time does not enter the schedule
+    assert bus.schedule(write, 10.0, 1_000_000)[0] == b""
+    reply, deliver = bus.schedule(read, 10.0001, 1_000_000)
+    assert len(reply) == 8 + 8 * 6
+    assert deliver == pytest.approx(10.0 + (44 + 20 + 56) * 10e-6 + 1e-3, abs=1e-9)
+    # On an idle bus the read waits for nothing but itself; each reply adds its return delay.
+    slow, _ = _hand_bus(0, 250, 0, 0, 0, 0)
+    reply, deliver = slow.schedule(read, 20.0, 1_000_000)
+    assert deliver == pytest.approx(20.0 + (20 + 56) * 10e-6 + 500e-6 + 1e-3, abs=1e-9)
+    sync = _packet(Instruction.SYNC_READ, read.params)
+    reply, deliver = slow.schedule(sync, 30.0, 1_000_000)
+    assert len(reply) == 6 * 15
+    assert deliver == pytest.approx(30.0 + (20 + 90) * 10e-6 + 500e-6 + 1e-3, abs=1e-9)
+
+
+def test_fast_reply_builders_match_the_protocol_module() -> None:
+    """The emulator's word-at-a-time CRC and its status and fast-status builders give the
+    protocol module's bytes, stuffing included."""
+    rng = random.Random(3)
+
+    def data(n: int) -> bytes:
+        return bytes(rng.choice((0xFF, 0xFD, 0x00, rng.randrange(256))) for _ in range(n))
+
+    for _ in range(300):
+        d = data(rng.randrange(0, 40))
+        init = rng.randrange(65536)
+        assert crc16_words(d, init) == crc16(d, init)
+        err = rng.randrange(256)
+        sid = rng.randrange(253)
+        assert status_packet(sid, err, d) == build_status(sid, err, d)
+        segments = [(rng.choice((0, 0x80, 7)), rng.randrange(253), data(rng.choice((1, 2, 4))))
+                    for _ in range(rng.randrange(1, 13))]
+        assert fast_status_packet(segments) == build_fast_status(segments)
+
+
+def test_emulator_can_serve_a_subset_of_buses() -> None:
+    """``buses=`` emulates only the named buses of the config; an unknown name is refused."""
+    with Emulator(buses=["right"]) as emu:
+        assert list(emu.ports) == ["right"]
+        bus = Bus(emu.ports["right"])
+        assert bus.ph.ping(bus.port, 2)[:2] == (1060, OK)
+        bus.close()
+    with pytest.raises(UnknownNameError):
+        Emulator(buses=["middle"])
+
+
+def test_emulator_processes_serve_every_bus_in_its_own_process() -> None:
+    """One process per bus: both buses answer through the SDK with faults applied per bus,
+    their counters and CPU time are readable while running and after stop."""
+    with pytest.raises(ConfigError, match="middle"):
+        EmulatorProcesses(faults="middle:1:drop=0.1")  # refused before any process starts
+    emu = EmulatorProcesses(faults="left:3:drop=1.0", seed=0)
+    ports = emu.start()
+    try:
+        assert set(ports) == {"left", "right"} and emu.running
+        left, right = Bus(ports["left"]), Bus(ports["right"])
+        assert _sync_read(right, [1, 2, 3, 4, 5, 6], fast=True) is not None
+        assert left.r4(3, "present_position")[1] == TIMEOUT
+        assert left.r4(2, "present_position")[1] == OK
+        left.close()
+        right.close()
+        live = emu.stats()
+        assert live["left"].dropped >= 1 and live["right"].dropped == 0
+        assert live["right"].packets >= 1 and all(c > 0 for c in emu.cpu_s().values())
+    finally:
+        emu.stop()
+    assert not emu.running and emu.stats()["left"].packets >= live["left"].packets

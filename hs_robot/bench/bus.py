@@ -9,9 +9,11 @@ delay + the USB latency timer, with
     sync write   14 + 5 N bytes          sync read   (14 + N) + 15 N bytes
                                          fast        (14 + N) + 8 + 8 N bytes
 
-and buses in parallel, so the slowest bus sets the limit. With no ``--ports-file`` the emulator
-runs in this process (its CPU time per cycle is reported, so a bottleneck in the emulator shows
-as such); with one, any emulator or real hardware behind those ports is measured.
+and buses in parallel, so the slowest bus sets the limit. With no ``--ports-file`` the bench
+starts the emulator itself, by default one process per bus (``--emulator threads``: every bus on
+a thread of this process, sharing its interpreter lock with the host's bus threads); its CPU time
+per cycle is reported, so a bottleneck in the emulator shows as such. With a ports file, any
+emulator or real hardware behind those ports is measured.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ STATUS_PER_SERVO = 15  # one 4-byte status packet per servo
 FAST_STATUS_BASE, FAST_STATUS_PER_SERVO = 8, 8  # one packet: header + (ERR ID data CRC) each
 BITS_PER_BYTE = 10
 TARGET_RATIO = 0.8
+#: --emulator choices -> the report's "emulator" value.
+EMULATOR_KINDS = {"processes": "one process per bus", "threads": "in-process"}
 
 
 @dataclass(frozen=True)
@@ -86,14 +90,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="F", help="firmware config (default: two Koch v1.1 "
                         "arms on two 1 Mbit/s buses)")
     parser.add_argument("--ports-file", metavar="PATH", help="JSON {bus: port}: measure what "
-                        "answers there instead of an in-process emulator")
+                        "answers there instead of an emulator started here")
     parser.add_argument("--seconds", default="3", help="measuring time [s], 0.1..600 (default 3)")
     parser.add_argument("--latency-ms", default="1",
-                        help="USB latency timer [ms] the in-process emulator models and the "
+                        help="USB latency timer [ms] the emulator started here models and the "
                         "limit counts (default 1); with --ports-file the limit uses the "
                         "adapter's timer read from sysfs, else this value")
     parser.add_argument("--sync-read", choices=("auto", "fast", "plain"), default="auto",
                         help="fast sync read where the firmware has it (auto), always, or never")
+    parser.add_argument("--emulator", choices=EMULATOR_KINDS, default="processes",
+                        help="without --ports-file: the emulator with one process per bus "
+                        "(default) or on threads of this process")
 
 
 def _number(text: str, option: str, lo: float, hi: float) -> float:
@@ -139,15 +146,19 @@ def _cpu_groups(before: Mapping[str, float], after: Mapping[str, float]) -> dict
 
 @contextmanager
 def _ports(args: argparse.Namespace, latency_ms: float) -> Iterator[tuple[str | None, Any]]:
-    """(ports file or None for the config's ports, the in-process emulator or None)."""
+    """(ports file or None for the config's ports, the emulator started here or None)."""
     if args.ports_file:
         yield args.ports_file, None
         return
     import tempfile
 
-    from hs_robot.dynamixel.emulator import Emulator
+    from hs_robot.dynamixel.emulator import Emulator, EmulatorProcesses
 
-    emu = Emulator(args.config, latency_ms=latency_ms)
+    emu: Emulator | EmulatorProcesses
+    if args.emulator == "processes":
+        emu = EmulatorProcesses(args.config, latency_ms=latency_ms)
+    else:
+        emu = Emulator(args.config, latency_ms=latency_ms)
     emu.start()
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -155,6 +166,14 @@ def _ports(args: argparse.Namespace, latency_ms: float) -> Iterator[tuple[str | 
             yield str(path), emu
     finally:
         emu.stop()
+
+
+def _emulator_cpu_s(emu: Any) -> float:
+    """CPU time [s] the bus processes of an :class:`EmulatorProcesses` used so far (0 for the
+    in-process emulator, whose threads the per-thread clocks count)."""
+    from hs_robot.dynamixel.emulator import EmulatorProcesses
+
+    return sum(emu.cpu_s().values()) if isinstance(emu, EmulatorProcesses) else 0.0
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
@@ -180,6 +199,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             for _ in range(20):  # warm-up: caches, first-call costs
                 backend.write_targets(backend.read_positions())
             stats0 = backend.bus_stats()
+            emu_cpu0 = _emulator_cpu_s(emu)
             cpu0 = _thread_cpu_s()
             proc0 = time.process_time()
             cycle_s: list[float] = []
@@ -196,6 +216,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             proc = time.process_time() - proc0
             cpu = _cpu_groups(cpu0, _thread_cpu_s())
             stats = backend.bus_stats()
+            cpu["emulator"] += _emulator_cpu_s(emu) - emu_cpu0
         finally:
             backend.disconnect()
     cycles = len(cycle_s)
@@ -235,7 +256,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         "target_met": loop_hz / limit_hz >= TARGET_RATIO,
         "config": backend.config.source,
         "arms": sorted(arms),
-        "emulator": "in-process" if emu is not None else "external or hardware",
+        "emulator": EMULATOR_KINDS[args.emulator] if emu is not None else "external or hardware",
         "cycles": cycles,
         "seconds": elapsed,
         "cycle_ms": {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),

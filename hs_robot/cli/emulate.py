@@ -3,7 +3,8 @@
 Opens one pty per bus of the firmware config, prints the paths, writes them as JSON
 ``{bus name: path}`` to ``--ports-file`` once the buses answer, and serves until SIGINT or
 SIGTERM. Point ``hs-robot handshake --backend dynamixel --ports-file PATH`` (or any
-dynamixel-sdk program) at those paths.
+dynamixel-sdk program) at those paths. Each bus runs in a process of its own, so buses answer
+side by side as real ones do (``--threads``: every bus on a thread of this process).
 """
 
 from __future__ import annotations
@@ -43,14 +44,19 @@ def register(sub: Any) -> None:
                    "config), as before `hs-robot servo apply`")
     p.add_argument("--duration", metavar="S", type=float, default=None,
                    help="stop after S seconds (default: run until SIGINT/SIGTERM)")
+    p.add_argument("--threads", action="store_true",
+                   help="run every bus on a thread of this process instead of one process per "
+                   "bus (the buses then share one interpreter and answer later under load)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from hs_robot.dynamixel.emulator import Emulator
+    from hs_robot.dynamixel.emulator import Emulator, EmulatorProcesses
 
-    emu = Emulator(args.config, faults=args.faults, latency_ms=args.latency_ms, seed=args.seed,
-                   apply_config=not args.factory)
+    kind = Emulator if args.threads else EmulatorProcesses
+    emu: Emulator | EmulatorProcesses = kind(
+        args.config, faults=args.faults, latency_ms=args.latency_ms, seed=args.seed,
+        apply_config=not args.factory)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

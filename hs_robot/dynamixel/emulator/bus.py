@@ -3,17 +3,23 @@
 The thread reads instruction packets from the pty master, lets every servo that hears them act,
 and writes the replies back after the time real hardware would take: the instruction's and the
 replies' wire time at the line's baud rate (10 bits per byte), each replying servo's Return Delay
-Time, and the USB adapter's latency timer. A servo only hears the host when the host's line speed
-(set on the pty by the serial driver) equals the servo's Baud Rate register.
+Time, and the USB adapter's latency timer. That time counts from when the instruction's bytes
+arrived, not from when the emulator has finished with them, so its own processing is absorbed in
+the modelled delay (as a servo's is in its return delay) instead of added to it; the thread then
+sleeps until the reply is due, with a 1 us timer slack. A servo only hears the host when the
+host's line speed (set on the pty by the serial driver) equals the servo's Baud Rate register.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import logging
 import os
 import random
 import select
+import struct
+import sys
 import termios
 import threading
 import time
@@ -24,14 +30,15 @@ from dataclasses import dataclass, field
 from hs_robot.dynamixel.emulator.faults import Fault
 from hs_robot.dynamixel.emulator.servo import EmulatedServo
 from hs_robot.dynamixel.protocol import (
+    _CRC_TABLE,  # the byte table crc16_words builds on
     BROADCAST_ID,
+    HEADER,
     ErrorCode,
     HardwareError,
     Instruction,
     Packet,
     PacketParser,
-    build_fast_status,
-    build_status,
+    stuff,
 )
 
 log = logging.getLogger(__name__)
@@ -42,6 +49,23 @@ _SPEEDS = {getattr(termios, f"B{n}"): n for n in (
     1500000, 2000000, 2500000, 3000000, 3500000, 4000000) if hasattr(termios, f"B{n}")}
 #: A partial packet older than this is dropped, as a servo's inter-byte timeout would.
 _PARTIAL_TIMEOUT_S = 0.1
+#: prctl option (linux/prctl.h) setting the calling thread's timer slack [ns].
+_PR_SET_TIMERSLACK = 29
+
+
+def fine_timer_slack() -> None:
+    """Ask Linux to wake this thread within 1 us of its timers instead of the default 50 us.
+
+    The reply to an instruction is written after a sleep until its modelled time; the default
+    slack makes every reply ~50 us late. Per thread, and harmless where unsupported.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_TIMERSLACK, 1000, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 @dataclass
@@ -60,10 +84,82 @@ class BusStats:
 
 @dataclass
 class _Reply:
-    """Bytes one servo puts on the wire; ``servo`` None marks a fast-read slot nobody fills."""
+    """Bytes one servo puts on the wire; ``servo`` None marks a fast-read slot nobody fills.
+
+    A whole fast-read reply is one item for ``count`` servos whose return delays add up to
+    ``return_delay_s`` (None: the servo's own).
+    """
 
     servo: EmulatedServo | None
     data: bytes
+    return_delay_s: float | None = None
+    count: int = 1
+
+
+_CRC_WORD_TABLE: list[int] = []
+_WORDS: dict[int, struct.Struct] = {}  # big-endian word unpackers by word count
+
+
+def _build_crc_word_table() -> list[int]:
+    if not _CRC_WORD_TABLE:
+        t8 = _CRC_TABLE
+        _CRC_WORD_TABLE.extend(((t8[w >> 8] << 8) & 0xFFFF) ^ t8[(t8[w >> 8] >> 8) ^ (w & 0xFF)]
+                               for w in range(65536))
+    return _CRC_WORD_TABLE
+
+
+def crc16_words(data: bytes | bytearray, crc: int = 0) -> int:
+    """:func:`~hs_robot.dynamixel.protocol.crc16`, two bytes per step (about 4x faster).
+
+    For a 16-bit CRC, feeding the next 16 message bits XORs them into the whole register, so
+    one table lookup per big-endian word does what two byte steps do. The 65536-entry table
+    is built from the byte table at first use (~20 ms; a bus builds it before it serves).
+    """
+    table = _CRC_WORD_TABLE or _build_crc_word_table()
+    n = len(data)
+    if n >= 2:
+        words = _WORDS.get(n >> 1)
+        if words is None:
+            words = _WORDS[n >> 1] = struct.Struct(f">{n >> 1}H")
+        for w in words.unpack_from(data):
+            crc = table[crc ^ w]
+    if n & 1:
+        crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[(crc >> 8) ^ data[-1]]
+    return crc
+
+
+def _frame(packet_id: int, body: bytes | bytearray) -> bytes:
+    """Header, ID, length, the stuffed body and the CRC (as the protocol module frames)."""
+    sb = stuff(body)
+    n = len(sb) + 2
+    head = HEADER + bytes((packet_id & 0xFF, n & 0xFF, n >> 8))
+    c = crc16_words(head + sb)
+    return head + sb + bytes((c & 0xFF, c >> 8))
+
+
+def status_packet(packet_id: int, error: int, params: bytes = b"") -> bytes:
+    """The same bytes as :func:`~hs_robot.dynamixel.protocol.build_status`, faster."""
+    return _frame(packet_id, bytes((Instruction.STATUS, error & 0xFF)) + params)
+
+
+def fast_status_packet(segments: Sequence[tuple[int, int, bytes]]) -> bytes:
+    """The same bytes as :func:`~hs_robot.dynamixel.protocol.build_fast_status`, with each
+    servo's running CRC carried on from the previous one instead of recomputed from the start
+    (this is on the emulator's hot path)."""
+    body = bytearray(b"\x55")
+    t8 = _CRC_TABLE
+    crc = t8[0x55]
+    last = len(segments) - 1
+    for i, (err, sid, data) in enumerate(segments):
+        chunk = bytes((err & 0xFF, sid & 0xFF)) + data
+        body += chunk
+        if i < last:
+            crc = crc16_words(chunk, crc)
+            lo, hi = crc & 0xFF, crc >> 8
+            body += bytes((lo, hi))
+            crc = ((crc << 8) & 0xFFFF) ^ t8[(crc >> 8) ^ lo]  # the CRC bytes count too
+            crc = ((crc << 8) & 0xFFFF) ^ t8[(crc >> 8) ^ hi]
+    return _frame(BROADCAST_ID, body)
 
 
 class EmulatedBus:
@@ -105,6 +201,8 @@ class EmulatedBus:
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._applied: set[tuple[int, str, int]] = set()  # (fault index, kind, servo id)
+        self._event_faults = any(f.kind in ("silent", "overload") for f in self.faults)
+        self._rate_faults_on = any(f.kind in ("drop", "crc") for f in self.faults)
         self._fault_index = {id(f): i for i, f in enumerate(self.faults)}
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -119,6 +217,7 @@ class EmulatedBus:
         return self.port
 
     def start(self) -> None:
+        _build_crc_word_table()  # not on the first reply's time
         self._thread = threading.Thread(target=self._run, name=f"dxl-emulator-{self.name}",
                                         daemon=True)
         self._thread.start()
@@ -147,12 +246,14 @@ class EmulatedBus:
         return _SPEEDS.get(speed, self.baud)
 
     def _run(self) -> None:
+        fine_timer_slack()
         master, wake = self._master, self._wake_r
         while not self._stop.is_set():
             try:
                 ready, _, _ = select.select([master, wake], [], [], 0.5)
             except (OSError, ValueError):
                 return
+            now = self._clock()  # the instruction's bytes are here: the modelled times count
             if wake in ready:
                 return
             if master not in ready:
@@ -164,7 +265,6 @@ class EmulatedBus:
             except OSError:
                 time.sleep(0.01)  # no reader yet on some kernels (EIO); keep serving
                 continue
-            now = self._clock()
             if self._parser.pending and now - self._last_bytes > _PARTIAL_TIMEOUT_S:
                 self._parser.clear()
             self._last_bytes = now
@@ -180,20 +280,40 @@ class EmulatedBus:
                     log.exception("emulator bus %s: error serving %r", self.name, pkt)
 
     def _serve(self, pkt: Packet, now: float, baud: int) -> None:
+        out, deliver = self.schedule(pkt, now, baud)
+        if not out:
+            return
+        delay = deliver - self._clock()
+        if delay > 0:
+            time.sleep(delay)
+        self._write(out)
+
+    def schedule(self, pkt: Packet, now: float, baud: int) -> tuple[bytes, float]:
+        """Act on one instruction whose bytes reached the emulator at ``now`` [s]; return the
+        reply bytes (empty: none) and when to hand them to the host [s, on the clock].
+
+        The time is the model's, counted from ``now`` and not from when this returns, so the
+        emulator's own processing is absorbed in it as a servo's is in its return delay: the
+        instruction's wire time (behind whatever is still on the wire), each replying servo's
+        Return Delay Time and its status packet's wire time, then the USB latency timer.
+        """
         with self.lock:
             self.stats.packets += 1
             listeners = [s for s in self.servos if s.baud_bps == baud]
-            self._apply_event_faults(now)
+            if self._event_faults:
+                self._apply_event_faults(now)
             listeners = [s for s in listeners if not s.silent]
             start = max(self._bus_time, now) + len(pkt.raw) * 10.0 / baud
             replies, fast = self._dispatch(pkt, listeners, now)
             out = bytearray()
             t = start
             corrupt_fast = False
+            count = 0
             for r in replies:
+                count += r.count
                 if r.servo is None:
                     break  # the chain of a fast read stops at a servo that does not answer
-                data = self._rate_faults(r, now)
+                data = self._rate_faults(r, now) if self._rate_faults_on else r.data
                 if data is None or r.servo is None:
                     if fast:
                         break  # the chain of a fast read breaks at a missing servo
@@ -201,19 +321,14 @@ class EmulatedBus:
                 if fast and data is not r.data:
                     corrupt_fast = True
                     data = r.data
-                t += r.servo.return_delay_s + len(data) * 10.0 / baud
+                delay = r.servo.return_delay_s if r.return_delay_s is None else r.return_delay_s
+                t += delay + len(data) * 10.0 / baud
                 out += data
             if corrupt_fast and out:
                 out[-2] ^= 0xFF  # a fast read has one packet CRC: the last servo's
             self._bus_time = t
-            deliver = t + self.latency_s
-            self.stats.replies += len(replies)
-        if not out:
-            return
-        delay = deliver - self._clock()
-        if delay > 0:
-            time.sleep(delay)
-        self._write(bytes(out))
+            self.stats.replies += count
+        return bytes(out), t + self.latency_s
 
     def _write(self, data: bytes) -> None:
         view = memoryview(data)
@@ -286,12 +401,12 @@ class EmulatedBus:
         pid = pkt.id
         targets = servos if pid == BROADCAST_ID else [s for s in servos if s.id == pid]
         for s in targets:
-            s.update(now)
+            s.check_watchdog(now)  # motion is advanced where a servo is read or written
         if not pkt.crc_ok:
             self.stats.crc_errors += 1
             if pid == BROADCAST_ID:
                 return [], False
-            return [_Reply(s, build_status(s.id, s.error_byte(ErrorCode.CRC)))
+            return [_Reply(s, status_packet(s.id, s.error_byte(ErrorCode.CRC)))
                     for s in targets if s.status_return_level >= 2], False
         for s in targets:
             s.touch(now)
@@ -300,7 +415,7 @@ class EmulatedBus:
         if handler is None:
             if pid == BROADCAST_ID:
                 return [], False
-            return [_Reply(s, build_status(s.id, s.error_byte(ErrorCode.INSTRUCTION)))
+            return [_Reply(s, status_packet(s.id, s.error_byte(ErrorCode.INSTRUCTION)))
                     for s in targets if s.status_return_level >= 2], False
         return handler(self, pkt, targets, p, now)
 
@@ -308,12 +423,12 @@ class EmulatedBus:
     def _status(s: EmulatedServo, err: int, data: bytes = b"", level: int = 2) -> list[_Reply]:
         if s.status_return_level < level:
             return []
-        return [_Reply(s, build_status(s.id, s.error_byte(err), data))]
+        return [_Reply(s, status_packet(s.id, s.error_byte(err), data))]
 
     def _ping(self, pkt: Packet, targets: list[EmulatedServo], p: bytes,
               now: float) -> tuple[list[_Reply], bool]:
         ordered = sorted(targets, key=lambda s: s.id)
-        return [_Reply(s, build_status(s.id, s.error_byte(), s.ping_data()))
+        return [_Reply(s, status_packet(s.id, s.error_byte(), s.ping_data()))
                 for s in ordered], False
 
     def _read(self, pkt: Packet, targets: list[EmulatedServo], p: bytes,
@@ -325,6 +440,7 @@ class EmulatedBus:
             if len(p) != 4:
                 out += self._status(s, ErrorCode.DATA_LENGTH, level=1)
                 continue
+            s.update(now)
             err, data = s.read(p[0] | p[1] << 8, p[2] | p[3] << 8)
             out += self._status(s, err, data, level=1)
         return out, False
@@ -338,7 +454,7 @@ class EmulatedBus:
             err = ErrorCode.DATA_LENGTH if len(p) < 3 else s.write(p[0] | p[1] << 8,
                                                                     bytes(p[2:]), now)
             if pkt.id != BROADCAST_ID and level >= 2:
-                out.append(_Reply(s, build_status(reply_id, s.error_byte(err))))
+                out.append(_Reply(s, status_packet(reply_id, s.error_byte(err))))
         return out, False
 
     def _reg_write(self, pkt: Packet, targets: list[EmulatedServo], p: bytes,
@@ -366,6 +482,7 @@ class EmulatedBus:
         for s in targets:
             if pkt.id != BROADCAST_ID:
                 out += self._status(s, 0)
+            s.update(now)  # goal := present, where the horn is now
             s.reboot()
         return out, False
 
@@ -379,9 +496,10 @@ class EmulatedBus:
             if pkt.id == BROADCAST_ID and p[0] == 0xFF:
                 continue  # a broadcast reset of everything (IDs too) is refused by the servos
             reply_id = s.id
+            s.update(now)
             err = s.factory_reset(p[0])
             if pkt.id != BROADCAST_ID and s.status_return_level >= 2:
-                out.append(_Reply(s, build_status(reply_id, s.error_byte(err))))
+                out.append(_Reply(s, status_packet(reply_id, s.error_byte(err))))
         return out, False
 
     def _clear(self, pkt: Packet, targets: list[EmulatedServo], p: bytes,
@@ -399,7 +517,8 @@ class EmulatedBus:
             return [], fast
         address, length = p[0] | p[1] << 8, p[2] | p[3] << 8
         by_id = {s.id: s for s in targets}
-        return self._read_list([(by_id.get(i), address, length) for i in p[4:]], fast), fast
+        return self._read_list([(by_id.get(i), address, length) for i in p[4:]], fast,
+                               now), fast
 
     def _bulk_read(self, pkt: Packet, targets: list[EmulatedServo], p: bytes,
                    now: float) -> tuple[list[_Reply], bool]:
@@ -409,16 +528,17 @@ class EmulatedBus:
         by_id = {s.id: s for s in targets}
         items = [(by_id.get(p[k]), p[k + 1] | p[k + 2] << 8, p[k + 3] | p[k + 4] << 8)
                  for k in range(0, len(p), 5)]
-        return self._read_list(items, fast), fast
+        return self._read_list(items, fast, now), fast
 
     def _read_list(self, items: list[tuple[EmulatedServo | None, int, int]],
-                   fast: bool) -> list[_Reply]:
+                   fast: bool, now: float) -> list[_Reply]:
         """Replies for sync/bulk reads, in list order; a fast read is one packet in pieces."""
         out: list[_Reply] = []
         if not fast:
             for s, address, length in items:
                 if s is None:
                     continue
+                s.update(now)
                 err, data = s.read(address, length)
                 out += self._status(s, err, data, level=1)
             return out
@@ -429,13 +549,18 @@ class EmulatedBus:
             if s is None or s.status_return_level < 1 or not s.supports_fast_read:
                 segments.append((None, 0, 0, bytes(length)))
                 continue
+            s.update(now)
             err, data = s.read(address, length)
             if err:
                 data = bytes(length)
             segments.append((s, s.error_byte(err), s.id, data))
         if segments[0][0] is None:
             return []
-        whole = build_fast_status([(e, i, d) for _s, e, i, d in segments])
+        whole = fast_status_packet([(e, i, d) for _s, e, i, d in segments])
+        if not self._rate_faults_on and all(seg[0] is not None for seg in segments):
+            # Every servo answers and no fault can touch a piece: one item, same timing.
+            delays = sum(seg[0].return_delay_s for seg in segments if seg[0] is not None)
+            return [_Reply(segments[0][0], whole, delays, len(segments))]
         pieces: list[_Reply] = []
         pos = 8  # after FF FF FD 00 FE LEN_L LEN_H 55
         for k, (s, _e, _i, d) in enumerate(segments):

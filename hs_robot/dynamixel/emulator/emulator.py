@@ -46,6 +46,8 @@ class Emulator:
             False: factory settings except ID and baud rate.
         arm: the arm description whose ``home`` pose the servos start in (default Koch v1.1).
         start_ticks: explicit start positions {(bus, id): ticks}, overriding the home pose.
+        buses: emulate only these buses of the config (default: every bus), e.g. one bus per
+            process (:class:`~hs_robot.dynamixel.emulator.processes.EmulatorProcesses`).
     """
 
     def __init__(
@@ -58,6 +60,7 @@ class Emulator:
         apply_config: bool = True,
         arm: ArmDescription | None = None,
         start_ticks: Mapping[tuple[str, int], int] | None = None,
+        buses: Sequence[str] | None = None,
     ) -> None:
         if isinstance(config, FirmwareConfig):
             self.config = config
@@ -67,6 +70,13 @@ class Emulator:
             raise ConfigError("--latency-ms", "latency_ms",
                               f"must be in [0, 1000] ms, got {latency_ms}")
         self.latency_ms = latency_ms
+        if buses is None:
+            self.bus_names = tuple(self.config.buses)
+        else:
+            unknown = [b for b in buses if b not in self.config.buses]
+            if unknown:
+                raise UnknownNameError("bus", unknown[0], list(self.config.buses))
+            self.bus_names = tuple(b for b in self.config.buses if b in buses)
         if isinstance(faults, str) or faults is None:
             parsed = parse_faults(faults)
         else:
@@ -107,13 +117,19 @@ class Emulator:
 
     # -- lifecycle ---------------------------------------------------------------------------
 
-    def start(self) -> dict[str, str]:
-        """Open the ptys and start serving; returns {bus name: port path}."""
+    def start(self, t0: float | None = None) -> dict[str, str]:
+        """Open the ptys and start serving; returns {bus name: port path}.
+
+        Args:
+            t0: the instant fault times count from, on ``time.monotonic`` (default: now); the
+                processes of one emulator share the parent's.
+        """
         if self._started:
             return dict(self._ports)
-        self.t0 = self._clock()
+        self.t0 = self._clock() if t0 is None else t0
         try:
-            for name, bus_cfg in self.config.buses.items():
+            for name in self.bus_names:
+                bus_cfg = self.config.buses[name]
                 lock = threading.RLock()
                 servos = []
                 for arm_name, sc in self.config.servos_on_bus(name):
@@ -200,14 +216,19 @@ class Emulator:
 
     def write_ports_file(self, path: str | Path) -> Path:
         """Write {bus name: port} as JSON, atomically (readers never see a partial file)."""
-        p = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=p.name, suffix=".tmp", dir=p.parent or ".")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                json.dump(self._ports, fh, indent=2, sort_keys=True)
-                fh.write("\n")
-            os.replace(tmp, p)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return p
+        return write_ports_file(self._ports, path)
+
+
+def write_ports_file(ports: Mapping[str, str], path: str | Path) -> Path:
+    """Write ``ports`` ({bus name: port}) as JSON to ``path``, atomically."""
+    p = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=p.name, suffix=".tmp", dir=p.parent or ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(dict(ports), fh, indent=2, sort_keys=True)
+            fh.write("\n")
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p

@@ -8,6 +8,14 @@ expires, and a hardware error in the Shutdown mask turns torque off until a rebo
 
 All methods expect the owning bus's lock to be held; the public properties take it themselves,
 so tests may read state while the bus thread runs.
+
+The hot path is one goal write and one Present Position read per servo per cycle, so the work is
+done once where it can be: register addresses are plain integers, what a write of an address
+range touches is worked out once per range, the motion limits are recomputed only when a register
+they come from changes, and the present-state registers are packed only when something reads
+them. Motion is advanced lazily, from the clock, when the servo is read or written (a broadcast
+packet only checks the Bus Watchdog), which gives the same trajectory as advancing it on every
+packet: between two instructions nothing the motion depends on changes.
 """
 
 from __future__ import annotations
@@ -24,7 +32,18 @@ from hs_robot.dynamixel.tables import ControlTable, Register
 
 _STRUCT = {(1, False): "<B", (1, True): "<b", (2, False): "<H", (2, True): "<h",
            (4, False): "<I", (4, True): "<i"}
-_GOAL_REGISTERS = ("goal_position", "goal_velocity", "goal_current", "goal_pwm")
+_GOAL_REGISTERS = frozenset(("goal_position", "goal_velocity", "goal_current", "goal_pwm"))
+#: Registers the motion limits (:meth:`EmulatedServo._motion`) are computed from.
+_MOTION_REGISTERS = frozenset(("operating_mode", "min_position_limit", "max_position_limit",
+                               "velocity_limit", "profile_velocity", "profile_acceleration",
+                               "moving_threshold"))
+#: Registers whose write does more than store a value.
+_SIDE_EFFECTS = frozenset(("torque_enable", "homing_offset", "bus_watchdog"))
+#: Present-state registers, in the order :meth:`EmulatedServo._sync_present` computes them
+#: ("load" stands for present_current or present_load, whichever the model has).
+_PRESENT = ("realtime_tick", "moving", "moving_status", "present_pwm", "load",
+            "present_velocity", "present_position", "velocity_trajectory",
+            "position_trajectory", "present_input_voltage", "present_temperature")
 _MULTI_TURN_MODES = ("extended_position", "current_based_position")
 #: Motion integration step [s]; long gaps use at most _MAX_SUBSTEPS larger steps.
 _STEP_S = 0.002
@@ -41,6 +60,52 @@ class _Fast:
     fmt: str
     packer: struct.Struct
     register: Register
+
+
+#: A range bound of a write, resolved once per address range: None (none), a number, or
+#: (packer, offset in the written data or -1, address in memory, negated) for a bound that is
+#: another register's value.
+_Bound = int | tuple[struct.Struct, int, int, bool] | None
+
+
+@dataclass(frozen=True)
+class _RegCheck:
+    """How to validate one register of a write: where its new value is and what bounds it."""
+
+    name: str
+    packer: struct.Struct
+    offset: int  # in the written data
+    goal: bool  # a goal register (refused once the watchdog has expired)
+    values: frozenset[int] | None  # the allowed values, when the range is a list
+    lo: _Bound
+    hi: _Bound
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """What a write of one address range touches, worked out once per (address, length).
+
+    Attributes:
+        regs: the registers written, in address order.
+        static_error: the error the write gets whatever the servo's state (data length for a
+            partial register, access for a read-only one; the first register's counts), else 0.
+        eeprom_first: whether an EEPROM register (locked while torque is on) comes before the
+            first register with a static error (so torque on makes it an access error).
+        checks: per register, how its new value is validated.
+        names: the registers' names.
+        mode: where the Operating Mode the goal range depends on is read (a bound as above).
+        motion: a motion limit register is among them (the cached limits must be recomputed).
+        plain: one whole register exactly, without side effects (copied in one slice).
+    """
+
+    regs: tuple[Register, ...]
+    static_error: int
+    eeprom_first: bool
+    checks: tuple[_RegCheck, ...]
+    names: frozenset[str]
+    mode: _Bound
+    motion: bool
+    plain: bool
 
 
 class EmulatedServo:
@@ -71,19 +136,33 @@ class EmulatedServo:
         self._fast = {r.name: _Fast(r.address, _STRUCT[(r.size, r.signed)],
                                     struct.Struct(_STRUCT[(r.size, r.signed)]), r)
                       for r in self._regs}
-        self._eeprom_end = max(r.end for r in self._regs if r.area == "EEPROM")
+        # Addresses of the registers the hot path touches, as plain integers.
+        address = {r.name: r.address for r in self._regs}
+        self._a_id = address["id"]
+        self._a_baud = address["baud_rate"]
+        self._a_rdt = address["return_delay_time"]
+        self._a_srl = address["status_return_level"]
+        self._a_torque = address["torque_enable"]
+        self._a_hw = address["hardware_error_status"]
+        self._a_wd = address["bus_watchdog"]
+        self._a_fw = address["firmware_version"]
+        self._a_goal = address["goal_position"]
+        self._goal_packer = self._fast["goal_position"].packer
+        self._multi_modes = frozenset(table.operating_modes[m] for m in _MULTI_TURN_MODES
+                                      if m in table.operating_modes)
         self._byte_owner: list[Register | None] = [None] * table.memory_size
         for r in self._regs:
             for a in range(r.address, r.end):
                 self._byte_owner[a] = r
+        self._layouts: dict[tuple[int, int], _Layout | int] = {}
         self._indirect = self._indirect_pairs()
         self._indirect_lo = min((a for a, _ in self._indirect), default=-1)
         self._indirect_hi = max((a for a, _ in self._indirect), default=-1)
-        self._present_names, self._present_block = self._block_packer(
-            ("realtime_tick", "moving", "moving_status", "present_pwm",
-             "present_current" if "present_current" in table else "present_load",
-             "present_velocity", "present_position", "velocity_trajectory",
-             "position_trajectory", "present_input_voltage", "present_temperature"))
+        load = "present_current" if "present_current" in table else "present_load"
+        names = tuple(load if n == "load" else n for n in _PRESENT)
+        order, self._present_block = self._block_packer(names)
+        self._present_order = tuple(names.index(n) for n in order)
+        self._present_hi = max(self._by_name[n].end for n in names)
         self.mem = bytearray(table.memory_size)
         emu = table.emulation
         self._stall_a = emu.get("stall_current_a", 1.0)
@@ -95,6 +174,15 @@ class EmulatedServo:
                                if "present_current" in table else 0.0)  # mA per count
         self.current_a = 0.0
         self._boot_time = clock()
+        # Motion limits (lo, hi [ticks], vmax [ticks/s], amax [ticks/s^2], moving threshold
+        # [ticks/s]); None: recompute.
+        self._limits_cache: tuple[float, float, float, float, float] | None = None
+        # The present-state registers lag the motion model until something reads them; the
+        # state they were last packed from (None: pack them all next time).
+        self._present_stale = True
+        self._present_key: tuple[float, float, float, int, int, float] | None = None
+        self._a_tick = address["realtime_tick"]
+        self._tick_packer = self._fast["realtime_tick"].packer
         for r in self._regs:
             if r.default is not None:
                 self._put(r.name, r.default)
@@ -134,10 +222,8 @@ class EmulatedServo:
         except struct.error:  # out of the register's width: wrap as the hardware would
             r = f.register
             f.packer.pack_into(self.mem, f.address, r.decode(r.encode(int(value))))
-
-    def _get_from(self, mem: bytearray, r: Register) -> int:
-        return int(struct.unpack_from(_STRUCT[(r.size, r.signed)], mem, r.address)[0])
-
+        self._limits_cache = None  # direct pokes may change a motion limit
+        self._present_key = None  # ... or a present-state register
     def _block_packer(self, names: tuple[str, ...]) -> tuple[tuple[str, ...], struct.Struct]:
         """One struct that writes several registers at once (gaps are left untouched)."""
         regs = sorted((self._by_name[n] for n in names), key=lambda r: r.address)
@@ -170,40 +256,39 @@ class EmulatedServo:
         self.watchdog_expired = False
         self._pending = None
         self._put("goal_position", round(self.pos))
-        self._store_present()
+        self._present_stale = True
 
     # -- identity ----------------------------------------------------------------------------
 
     @property
     def id(self) -> int:
-        return self.mem[self._fast["id"].address]
+        return self.mem[self._a_id]
 
     @property
     def baud_bps(self) -> int:
-        code = self.mem[self._fast["baud_rate"].address]
-        return self.table.baud_rates.get(code, 0)
+        return self.table.baud_rates.get(self.mem[self._a_baud], 0)
 
     @property
     def status_return_level(self) -> int:
-        return self.mem[self._fast["status_return_level"].address]
+        return self.mem[self._a_srl]
 
     @property
     def return_delay_s(self) -> float:
-        return self.mem[self._fast["return_delay_time"].address] * 2e-6
+        return self.mem[self._a_rdt] * 2e-6
 
     def error_byte(self, code: int = 0) -> int:
         """Status error byte: ``code`` plus the alert bit while a hardware error is set."""
-        if self.mem[self._fast["hardware_error_status"].address]:
+        if self.mem[self._a_hw]:
             return code | ALERT_BIT
         return code
 
     def ping_data(self) -> bytes:
         """Ping reply parameters: model number (2 bytes) and firmware version."""
-        return bytes(self.mem[0:2]) + bytes((self.mem[self._fast["firmware_version"].address],))
+        return bytes(self.mem[0:2]) + bytes((self.mem[self._a_fw],))
 
     @property
     def supports_fast_read(self) -> bool:
-        return self.table.supports_fast_sync_read(self._get("firmware_version"))
+        return self.table.supports_fast_sync_read(self.mem[self._a_fw])
 
     # -- time --------------------------------------------------------------------------------
 
@@ -212,27 +297,34 @@ class EmulatedServo:
         self._last_rx = now
 
     def _watchdog_deadline(self) -> float | None:
-        period = self.mem[self._fast["bus_watchdog"].address]
-        torque = self.mem[self._fast["torque_enable"].address]
-        if self.watchdog_expired or period == 0 or not torque:
+        mem = self.mem
+        period = mem[self._a_wd]
+        if self.watchdog_expired or period == 0 or not mem[self._a_torque]:
             return None
         return self._last_rx + period * 0.020
 
-    def update(self, now: float) -> None:
-        """Advance the motion model to ``now`` [s]."""
+    def check_watchdog(self, now: float) -> None:
+        """Expire the Bus Watchdog if its deadline passed before ``now`` (motion up to the
+        deadline first: the servo stops where it was then). Cheap: no motion update otherwise.
+        """
         deadline = self._watchdog_deadline()
         if deadline is not None and now > deadline:
             self._integrate(deadline)
             self._expire_watchdog()
+
+    def update(self, now: float) -> None:
+        """Advance the motion model to ``now`` [s]."""
+        self.check_watchdog(now)
         self._integrate(now)
 
     def _expire_watchdog(self) -> None:
         self.watchdog_expired = True
-        self.mem[self._fast["bus_watchdog"].address] = _WATCHDOG_EXPIRED
+        self.mem[self._a_wd] = _WATCHDOG_EXPIRED
         # The servo stops where it is and holds.
         self._put("goal_position", round(self.pos))
         self.vel = 0.0
         self.acc = 0.0
+        self._present_stale = True
 
     def _limits(self) -> tuple[float, float]:
         mode = self._get("operating_mode")
@@ -255,110 +347,135 @@ class EmulatedServo:
             return math.inf
         return pa * 214.577 * self._res / 3600.0
 
+    def _motion(self) -> tuple[float, float, float, float, float]:
+        """(lower, upper position limit [ticks], max speed [ticks/s], max accel [ticks/s^2],
+        moving threshold [ticks/s]), recomputed only after one of their registers changed."""
+        m = self._limits_cache
+        if m is None:
+            lo, hi = self._limits()
+            threshold = self._get("moving_threshold") * 0.229 * self._res / 60.0
+            m = self._limits_cache = (lo, hi, self._max_speed(), self._max_accel(), threshold)
+        return m
+
     def _integrate(self, now: float) -> None:
         dt = now - self._t
         if dt <= 0:
             return
         self._t = now
-        torque = self.mem[self._fast["torque_enable"].address]
-        if torque and not self.watchdog_expired:
-            lo, hi = self._limits()
-            goal = min(max(float(self._get("goal_position")), lo), hi)
-            vmax = self._max_speed()
-            amax = self._max_accel()
-            n = min(_MAX_SUBSTEPS, max(1, math.ceil(dt / _STEP_S)))
-            h = dt / n
-            p, v = self.pos, self.vel
+        goal_raw = self._goal_packer.unpack_from(self.mem, self._a_goal)[0]
+        torque = self.mem[self._a_torque] and not self.watchdog_expired
+        p, v = self.pos, self.vel
+        if torque:
+            lo, hi, vmax, amax, _ = self._motion()
+            goal = min(max(float(goal_raw), lo), hi)
             v0 = v
-            for _ in range(n):
-                d = goal - p
-                if d == 0.0 and v == 0.0:
-                    break
-                if math.isinf(amax):
-                    step = min(abs(d), vmax * h)
-                    v = math.copysign(step / h, d)
-                    p += math.copysign(step, d)
-                    continue
-                v_des = math.copysign(min(vmax, math.sqrt(2.0 * amax * abs(d))), d)
-                dv = max(-amax * h, min(amax * h, v_des - v))
-                v += dv
-                p_new = p + v * h
-                if (goal - p_new) * d <= 0.0:  # reached or crossed the goal
-                    p_new, v = goal, 0.0
-                p = p_new
-            self.acc = (v - v0) / dt
-            self.pos, self.vel = p, v
+            if p != goal or v != 0.0:
+                n = min(_MAX_SUBSTEPS, max(1, math.ceil(dt / _STEP_S)))
+                h = dt / n
+                if amax == math.inf:
+                    for _ in range(n):
+                        d = goal - p
+                        if d == 0.0:
+                            v = 0.0
+                            break
+                        step = min(abs(d), vmax * h)
+                        v = math.copysign(step / h, d)
+                        p += math.copysign(step, d)
+                else:
+                    dv_max = amax * h
+                    two_a = 2.0 * amax
+                    for _ in range(n):
+                        d = goal - p
+                        if d == 0.0 and v == 0.0:
+                            break
+                        v_des = math.copysign(min(vmax, math.sqrt(two_a * abs(d))), d)
+                        dv = v_des - v
+                        v += dv_max if dv > dv_max else -dv_max if dv < -dv_max else dv
+                        p_new = p + v * h
+                        if (goal - p_new) * d <= 0.0:  # reached or crossed the goal
+                            p_new, v = goal, 0.0
+                        p = p_new
+            acc = (v - v0) / dt
+            self.pos, self.vel, self.acc = p, v, acc
+            # A plausible motor current [A]: friction, acceleration and position-error terms.
+            stall, res = self._stall_a, self._res
+            err = (goal_raw - p) / res  # rev
+            i = min(0.02 + 0.08 * stall * abs(v) / res + 0.002 * abs(acc) / res
+                    + 2.0 * abs(err), stall)
+            direction = v if v else err
+            current = math.copysign(i, direction) if direction else i
         else:
-            self.vel = 0.0
-            self.acc = 0.0
-        self.current_a = self._current_a()
-        self._thermal(dt)
-        self._store_present()
-
-    def _current_a(self) -> float:
-        """A plausible motor current [A]: friction, acceleration and position-error terms."""
-        stall = self._stall_a
-        torque = self.mem[self._fast["torque_enable"].address]
-        if not torque:
-            return 0.0
-        res = self._res
-        err = (self._get("goal_position") - self.pos) / res  # rev
-        i = 0.02 + 0.08 * stall * abs(self.vel) / res + 0.002 * abs(self.acc) / res + 2.0 * abs(err)
-        i = min(i, stall)
-        direction = self.vel if self.vel else err
-        return math.copysign(i, direction) if direction else i
-
-    def _thermal(self, dt: float) -> None:
-        target = self._ambient_c + 40.0 * (self.current_a / self._stall_a) ** 2
+            self.vel = self.acc = 0.0
+            current = 0.0
+        self.current_a = current
+        # First-order winding temperature toward ambient + I^2 heating (time constant 300 s).
+        target = self._ambient_c + 40.0 * (current / self._stall_a) ** 2
         self.temperature += (target - self.temperature) * min(1.0, dt / 300.0)
+        self._present_stale = True
 
-    def _store_present(self) -> None:
-        p = round(self.pos)
-        res = self._res
-        vel_units = round(self.vel * 60.0 / res / 0.229)
-        current = self.current_a
+    def _sync_present(self) -> None:
+        """Pack the motion model's state into the present-state registers."""
+        self._present_stale = False
+        pos, vel, current = self.pos, self.vel, self.current_a
+        goal = self._goal_packer.unpack_from(self.mem, self._a_goal)[0]
+        temperature = round(self.temperature)
+        threshold = self._motion()[4]
+        tick = int((self._t - self._boot_time) * 1000.0) % 32768
+        key = (pos, vel, current, goal, temperature, threshold)
+        if key == self._present_key:  # at rest: only the clock register changes
+            self._tick_packer.pack_into(self.mem, self._a_tick, tick)
+            return
+        self._present_key = key
+        p = round(pos)
+        vel_units = round(vel * 60.0 / self._res / 0.229)
         stall = self._stall_a
         if self._current_scale:
             load = round(current * 1000.0 / self._current_scale)
         else:
             load = round(max(-1000.0, min(1000.0, 1000.0 * current / stall)))
-        threshold = self._get("moving_threshold") * 0.229 * res / 60.0
-        moving = abs(self.vel) > threshold
-        arrived = abs(self._get("goal_position") - self.pos) < 1.0
-        values = {
-            "realtime_tick": int((self._t - self._boot_time) * 1000.0) % 32768,
-            "moving": int(moving),
-            "moving_status": (0x01 if arrived else 0) | (0x02 if moving else 0),
-            "present_pwm": round(max(-885.0, min(885.0, 885.0 * current / stall))),
-            "present_current": load,
-            "present_load": load,
-            "present_velocity": vel_units,
-            "present_position": p,
-            "velocity_trajectory": vel_units,
-            "position_trajectory": p,
-            "present_input_voltage": round(self._nominal_v * 10.0 - 3.0 * abs(current)),
-            "present_temperature": max(0, min(255, round(self.temperature))),
-        }
+        moving = abs(vel) > threshold
+        arrived = abs(goal - pos) < 1.0
+        values = (  # in _PRESENT order
+            tick,
+            int(moving),
+            (0x01 if arrived else 0) | (0x02 if moving else 0),
+            round(max(-885.0, min(885.0, 885.0 * current / stall))),
+            load,
+            vel_units,
+            p,
+            vel_units,
+            p,
+            round(self._nominal_v * 10.0 - 3.0 * abs(current)),
+            0 if temperature < 0 else 255 if temperature > 255 else temperature,
+        )
         self._present_block.pack_into(self.mem, self._present_address,
-                                      *(values[n] for n in self._present_names))
+                                      *[values[k] for k in self._present_order])
 
     # -- faults ------------------------------------------------------------------------------
 
     def raise_hardware_error(self, bits: int) -> None:
         """Set Hardware Error Status bits; bits in the Shutdown mask turn torque off."""
-        self.mem[self._fast["hardware_error_status"].address] |= bits
+        self.mem[self._a_hw] |= bits
         if bits & self._get("shutdown"):
-            self.mem[self._fast["torque_enable"].address] = 0
+            self.mem[self._a_torque] = 0
             self.vel = 0.0
+            self._present_stale = True
 
     # -- instructions ------------------------------------------------------------------------
 
     def read(self, address: int, length: int) -> tuple[int, bytes]:
-        """Read ``length`` bytes at ``address``: (error code, data)."""
+        """Read ``length`` bytes at ``address``: (error code, data).
+
+        The motion model is not advanced here: the bus calls :meth:`update` first.
+        """
         end = address + length
         if length <= 0 or end > len(self.mem):
             return ErrorCode.DATA_RANGE, b""
-        if self._indirect_lo < end and address <= self._indirect_hi:
+        indirect = self._indirect_lo < end and address <= self._indirect_hi
+        if self._present_stale and (indirect or (address < self._present_hi
+                                                 and end > self._present_address)):
+            self._sync_present()
+        if indirect:
             self._refresh_indirect(address, end)
         return 0, bytes(self.mem[address:end])
 
@@ -369,88 +486,132 @@ class EmulatedServo:
                 if 0 <= target < len(self.mem):
                     self.mem[data_addr] = self.mem[target]
 
-    def _resolve(self, bound: int | str | None, mem: bytearray) -> int | None:
-        if bound is None or isinstance(bound, int):
-            return bound
-        neg = bound.startswith("-")
-        v = self._get_from(mem, self._by_name[bound.lstrip("-")])
-        return -v if neg else v
+    def _layout(self, address: int, length: int) -> _Layout | int:
+        """What writing ``length`` bytes at ``address`` touches, or the error it always gets."""
+        key = (address, length)
+        lay = self._layouts.get(key)
+        if lay is None:
+            lay = self._layouts[key] = self._make_layout(address, length)
+        return lay
 
-    def check_write(self, address: int, data: bytes) -> tuple[int, list[Register]]:
-        """Validate a write without doing it: (error code, registers written)."""
-        end = address + len(data)
-        if not data or end > len(self.mem):
-            return ErrorCode.DATA_RANGE, []
+    def _make_layout(self, address: int, length: int) -> _Layout | int:
+        end = address + length
+        if length <= 0 or end > len(self.mem):
+            return ErrorCode.DATA_RANGE
         regs: list[Register] = []
-        seen: set[str] = set()
         for a in range(address, end):
             r = self._byte_owner[a]
-            if r is not None and r.name not in seen:
-                seen.add(r.name)
+            if r is not None and (not regs or regs[-1] is not r):
                 regs.append(r)
         if not regs:
-            return ErrorCode.ACCESS, []
-        torque = self.mem[self._fast["torque_enable"].address]
-        for r in regs:
-            if r.address < address or r.end > end:
-                return ErrorCode.DATA_LENGTH, []
-            if not r.writable:
-                return ErrorCode.ACCESS, []
-            if r.area == "EEPROM" and torque:
-                return ErrorCode.ACCESS, []
-        new = bytearray(self.mem)
-        new[address:end] = data
-        mode = self._get_from(new, self._by_name["operating_mode"])
-        multi = {self.table.operating_modes[m] for m in _MULTI_TURN_MODES
-                 if m in self.table.operating_modes}
-        for r in regs:
-            value = self._get_from(new, r)
-            if self.watchdog_expired and r.name in _GOAL_REGISTERS:
-                return ErrorCode.DATA_RANGE, []
-            if r.name == "bus_watchdog" and self.watchdog_expired and value != 0:
-                return ErrorCode.DATA_RANGE, []
-            if r.values:
-                if value not in r.values:
-                    return ErrorCode.DATA_RANGE, []
+            return ErrorCode.ACCESS
+        static = [ErrorCode.DATA_LENGTH if r.address < address or r.end > end
+                  else ErrorCode.ACCESS if not r.writable else 0 for r in regs]
+        first_static = next((k for k, code in enumerate(static) if code), len(regs))
+        first_eeprom = next((k for k, r in enumerate(regs) if r.area == "EEPROM"), len(regs))
+
+        def ref(r: Register, neg: bool = False) -> _Bound:
+            inside = address <= r.address and r.end <= end
+            return (self._fast[r.name].packer, r.address - address if inside else -1,
+                    r.address, neg)
+
+        def bound(b: int | str | None) -> _Bound:
+            if b is None or isinstance(b, int):
+                return b
+            return ref(self._by_name[b.lstrip("-")], b.startswith("-"))
+
+        checks = tuple(
+            _RegCheck(r.name, self._fast[r.name].packer, r.address - address,
+                      r.name in _GOAL_REGISTERS, frozenset(r.values) if r.values else None,
+                      bound(r.min), bound(r.max))
+            for r, code in zip(regs, static) if not code)
+        names = frozenset(r.name for r in regs)
+        single = len(regs) == 1 and regs[0].address == address and regs[0].size == length
+        return _Layout(tuple(regs), static[first_static] if first_static < len(regs) else 0,
+                       first_eeprom < first_static, checks, names,
+                       ref(self._by_name["operating_mode"]), bool(names & _MOTION_REGISTERS),
+                       single and not names & _SIDE_EFFECTS)
+
+    def _bound(self, b: _Bound, data: bytes) -> int | None:
+        """A bound's value once ``data`` is written (see :data:`_Bound`)."""
+        if b is None or isinstance(b, int):
+            return b
+        packer, offset, address, neg = b
+        v = int(packer.unpack_from(data, offset)[0] if offset >= 0
+                else packer.unpack_from(self.mem, address)[0])
+        return -v if neg else v
+
+    def _check(self, address: int, data: bytes) -> tuple[int, _Layout | None]:
+        """Validate a write without doing it: (error code, what it touches)."""
+        lay = self._layout(address, len(data))
+        if isinstance(lay, int):
+            return lay, None
+        if lay.eeprom_first and self.mem[self._a_torque]:
+            return ErrorCode.ACCESS, None
+        if lay.static_error:
+            return lay.static_error, None
+        expired = self.watchdog_expired
+        for c in lay.checks:
+            value = c.packer.unpack_from(data, c.offset)[0]
+            if expired and (c.goal or (c.name == "bus_watchdog" and value != 0)):
+                return ErrorCode.DATA_RANGE, None
+            if c.values is not None:
+                if value not in c.values:
+                    return ErrorCode.DATA_RANGE, None
                 continue
-            if r.name == "goal_position" and mode in multi:
+            if c.name == "goal_position" and self._bound(lay.mode, data) in self._multi_modes:
                 lo: int | None = -MULTI_TURN_LIMIT
                 hi: int | None = MULTI_TURN_LIMIT
             else:
-                lo, hi = self._resolve(r.min, new), self._resolve(r.max, new)
+                lo, hi = self._bound(c.lo, data), self._bound(c.hi, data)
             if (lo is not None and value < lo) or (hi is not None and value > hi):
-                return ErrorCode.DATA_RANGE, []
-        return 0, regs
+                return ErrorCode.DATA_RANGE, None
+        return 0, lay
+
+    def check_write(self, address: int, data: bytes) -> tuple[int, list[Register]]:
+        """Validate a write without doing it: (error code, registers written)."""
+        err, lay = self._check(address, data)
+        return err, [] if lay is None else list(lay.regs)
 
     def write(self, address: int, data: bytes, now: float) -> int:
-        """Write ``data`` at ``address`` under the servo's rules; returns the error code."""
-        err, regs = self.check_write(address, data)
-        if err:
+        """Write ``data`` at ``address`` at time ``now`` under the servo's rules; returns the
+        error code. The motion model is advanced to ``now`` first (the old goal held until
+        then)."""
+        self.update(now)
+        err, lay = self._check(address, data)
+        if lay is None:
             return err
-        before_torque = self.mem[self._fast["torque_enable"].address]
-        before_offset = self._get("homing_offset")
-        for r in regs:
-            self.mem[r.address:r.end] = data[r.address - address:r.end - address]
-        names = {r.name for r in regs}
+        mem = self.mem
+        self._present_stale = True  # e.g. the moving status depends on the goal
+        if lay.motion:
+            self._limits_cache = None
+        if lay.plain:
+            mem[address:address + len(data)] = data
+            return 0
+        names = lay.names
+        before_torque = mem[self._a_torque]
+        before_offset = self._get("homing_offset") if "homing_offset" in names else 0
+        for r in lay.regs:
+            mem[r.address:r.end] = data[r.address - address:r.end - address]
         if "torque_enable" in names:
-            shutdown = self._get("hardware_error_status") & self._get("shutdown")
-            if self.mem[self._fast["torque_enable"].address] and shutdown:
-                self.mem[self._fast["torque_enable"].address] = 0  # locked out until reboot
+            torque = mem[self._a_torque]
+            if torque and mem[self._a_hw] & self._get("shutdown"):
+                mem[self._a_torque] = 0  # locked out until reboot
                 return ErrorCode.RESULT_FAIL
-            if not before_torque and self.mem[self._fast["torque_enable"].address]:
+            if torque and not before_torque:
                 self._last_rx = now
         if "homing_offset" in names:
             self.pos += self._get("homing_offset") - before_offset
-            self._store_present()
+            self._present_stale = True
         if "bus_watchdog" in names:
             self._last_rx = now
-            if self.mem[self._fast["bus_watchdog"].address] == 0:
+            if mem[self._a_wd] == 0:
                 self.watchdog_expired = False
         return 0
 
     def reg_write(self, address: int, data: bytes) -> int:
         """Register a write for a later Action (validated now, done then)."""
-        err, _ = self.check_write(address, data)
+        err, _ = self._check(address, data)
         if err:
             return err
         self._pending = (address, bytes(data))
@@ -474,7 +635,7 @@ class EmulatedServo:
         """Factory Reset (0xFF all, 0x01 all but ID, 0x02 all but ID and baud)."""
         if option not in (FactoryReset.ALL, FactoryReset.EXCEPT_ID, FactoryReset.EXCEPT_ID_BAUD):
             return ErrorCode.DATA_RANGE
-        if self.mem[self._fast["torque_enable"].address]:
+        if self.mem[self._a_torque]:
             return ErrorCode.ACCESS
         keep = {}
         if option in (FactoryReset.EXCEPT_ID, FactoryReset.EXCEPT_ID_BAUD):
@@ -492,10 +653,16 @@ class EmulatedServo:
 
     # -- public state (takes the bus lock) ---------------------------------------------------
 
+    def _observe(self) -> None:
+        """Bring the motion model and the present-state registers to the clock's now."""
+        self.update(self._clock())
+        if self._present_stale:
+            self._sync_present()
+
     def register(self, name: str) -> int:
         """A register's value by name (sign-extended), after advancing the motion model."""
         with self._lock:
-            self.update(self._clock())
+            self._observe()
             self.table[name]  # raises UnknownNameError for a bad name
             return self._get(name)
 
@@ -511,7 +678,7 @@ class EmulatedServo:
             self.update(self._clock())
             self.pos = float(ticks)
             self.vel = 0.0
-            self._store_present()
+            self._present_stale = True
 
     @property
     def torque_enabled(self) -> bool:
@@ -553,7 +720,7 @@ class EmulatedServo:
     def snapshot(self) -> dict[str, int]:
         """Every register's value by name, at one instant."""
         with self._lock:
-            self.update(self._clock())
+            self._observe()
             return {r.name: self._get(r.name) for r in self._regs}
 
 
