@@ -71,6 +71,13 @@ def check_int(value: object, source: str, field: str, lo: int, hi: int) -> int:
     return value
 
 
+def check_bool(value: object, source: str, field: str) -> bool:
+    """A true/false flag, or ConfigError naming the field."""
+    if not isinstance(value, bool):
+        raise ConfigError(source, field, f"must be true or false, got {value!r}")
+    return value
+
+
 C = TypeVar("C", bound=SolverConfig)
 
 

@@ -59,8 +59,7 @@ class CCDConfig(cm.SolverConfig):
         cm.check_int(self.sweeps, src, "sweeps", 1, 1000)
         cm.check_int(self.oriented_sweeps, src, "oriented_sweeps", 1, 1000)
         check_float(self.orientation_weight_m, src, "orientation_weight_m", lo=0.0, hi=10.0)
-        if not isinstance(self.predict, bool):
-            raise cm.ConfigError(src, "predict", f"must be true or false, got {self.predict!r}")
+        cm.check_bool(self.predict, src, "predict")
 
 
 class CCDController(Controller):

@@ -60,8 +60,7 @@ class JTConfig(cm.SolverConfig):
                     lo_open=True)
         check_float(self.orientation_clamp, src, "orientation_clamp", lo=0.0, hi=2.0,
                     lo_open=True)
-        if not isinstance(self.predict, bool):
-            raise cm.ConfigError(src, "predict", f"must be true or false, got {self.predict!r}")
+        cm.check_bool(self.predict, src, "predict")
 
 
 class JacobianTransposeController(Controller):
