@@ -345,12 +345,14 @@ class Predictor:
     """Joint-space predictor that warm-starts an iterative solver when the target moves.
 
     Between frames of a smoothly moving target the last joint increment is the best guess of the
-    next one (a first-order predictor; the solver then corrects from there). It only fires when
-    the target moved and the frame period is unchanged, so static targets and planning loops
+    next one: the start is q + gain * (q - q_prev) (a first-order predictor at gain 1; the
+    solver then corrects from there; below 1 it leaks, see the fuzzy controller). It only fires
+    when the target moved and the frame period is unchanged, so static targets and planning loops
     (large dt, constant target) run the plain solver.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, gain: float = 1.0) -> None:
+        self.gain = gain
         self.reset()
 
     def reset(self) -> None:
@@ -363,12 +365,13 @@ class Predictor:
         """Start iterate for this frame (inside the frame's box)."""
         q = frame.q
         prev = self._q
-        if (prev is None or self._target == frame.position
+        g = self.gain
+        if (g == 0.0 or prev is None or self._target == frame.position
                 or abs(frame.dt - self._dt) > 1e-6 * self._dt):
             return list(q)
         guess: list[float] = []
         for x, p, a, b in zip(q, prev, frame.lo, frame.hi):
-            y = 2.0 * x - p
+            y = 2.0 * x - p if g == 1.0 else x + g * (x - p)
             guess.append(a if y < a else b if y > b else y)
         return guess
 

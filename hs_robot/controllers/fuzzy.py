@@ -127,45 +127,6 @@ class FuzzyConfig(cm.SolverConfig):
         check_float(self.orientation_weight_m, src, "orientation_weight_m", lo=0.0, hi=10.0)
 
 
-class Feedforward:
-    """Leaky first-order joint-space feed-forward: start at q + gain * (q - q_prev).
-
-    Fires only when the target moved since the last frame and the frame period is unchanged,
-    like :class:`hs_robot.controllers._common.Predictor` (which is the case gain = 1), so static
-    targets and planning loops (large dt, constant target) start from q itself.
-    """
-
-    def __init__(self, gain: float) -> None:
-        self.gain = gain
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget the previous frame."""
-        self._q: list[float] | None = None
-        self._target: cm.Vec3 | None = None
-        self._dt = 0.0
-
-    def start(self, frame: cm.Frame) -> list[float]:
-        """Start iterate for this frame [rad] (inside the frame's box)."""
-        q = frame.q
-        prev = self._q
-        g = self.gain
-        if (g == 0.0 or prev is None or self._target == frame.position
-                or abs(frame.dt - self._dt) > 1e-6 * self._dt):
-            return list(q)
-        out: list[float] = []
-        for x, p, a, b in zip(q, prev, frame.lo, frame.hi):
-            y = x + g * (x - p)
-            out.append(a if y < a else b if y > b else y)
-        return out
-
-    def update(self, frame: cm.Frame) -> None:
-        """Remember this frame (call once the step has succeeded)."""
-        self._q = frame.q
-        self._target = frame.position
-        self._dt = frame.dt
-
-
 class FuzzyController(Controller):
     """Per-joint fuzzy-logic controller (``"fuzzy"``); parameters: see :class:`FuzzyConfig`."""
 
@@ -181,7 +142,7 @@ class FuzzyController(Controller):
         self._speed: list[float] = (arm.max_speed * self.config.speed_scale).tolist()
         self._inv_range = 1.0 / self.config.input_range_rad
         self._steps: dict[tuple[float, int], Callable[[int, float], float]] = {}
-        self._feedforward = Feedforward(self.config.feedforward)
+        self._feedforward = cm.Predictor(gain=self.config.feedforward)
 
     def reset(self) -> None:
         self._feedforward.reset()
@@ -225,7 +186,7 @@ class FuzzyController(Controller):
         wo = cfg.orientation_weight_m ** 2
         k = cfg.oriented_substeps if oriented else cfg.substeps
         step = self._step_for(frame.dt, k)
-        qs = self._feedforward.start(frame)
+        qs = self._feedforward.guess(frame)
         done = 0
         while True:
             hand, moved = cm.sweep(self.arm, frame, qs, joints, self._wrist, wo, self._eps,
