@@ -91,6 +91,15 @@ def _axis_kind(axis: Vec3) -> tuple[int, float]:
     return 0, 1.0
 
 
+def _offset_kind(o: Vec3) -> int:
+    """1 or 3 if offset ``o`` lies along x or z only (the default arm's links), else 0."""
+    if o[1] == 0.0 and o[2] == 0.0:
+        return 1
+    if o[0] == 0.0 and o[1] == 0.0:
+        return 3
+    return 0
+
+
 class ArmModel:
     """Kinematics of one mounted, scaled arm.
 
@@ -105,7 +114,8 @@ class ArmModel:
         ]
         self._axes: list[Vec3] = [j.axis for j in description.joints]
         # (origin, axis, kind, sign) per joint for chain(): kind 1/2/3 = axis along x/y/z.
-        self._chain_spec = [(o, a, *_axis_kind(a)) for o, a in zip(self._origins, self._axes)]
+        self._chain_spec = [(o, a, *_axis_kind(a), _offset_kind(o))
+                            for o, a in zip(self._origins, self._axes)]
         h = description.hand
         self._anchor: Vec3 = (h.grip_anchor[0] * s, h.grip_anchor[1] * s, h.grip_anchor[2] * s)
         yaw = description.mounting.yaw
@@ -171,10 +181,20 @@ class ArmModel:
         px, py, pz = self._base_pos
         positions: list[Vec3] = []
         axes: list[Vec3] = []
-        for ((ox, oy, oz), (x, y, z), kind, sg), angle in zip(self._chain_spec, q):
-            px += r0 * ox + r1 * oy + r2 * oz
-            py += r3 * ox + r4 * oy + r5 * oz
-            pz += r6 * ox + r7 * oy + r8 * oz
+        for ((ox, oy, oz), (x, y, z), kind, sg, okind), angle in zip(self._chain_spec, q):
+            # An offset along one frame axis adds one column (the zero terms add exactly 0).
+            if okind == 1:
+                px += r0 * ox
+                py += r3 * ox
+                pz += r6 * ox
+            elif okind == 3:
+                px += r2 * oz
+                py += r5 * oz
+                pz += r8 * oz
+            else:
+                px += r0 * ox + r1 * oy + r2 * oz
+                py += r3 * ox + r4 * oy + r5 * oz
+                pz += r6 * ox + r7 * oy + r8 * oz
             positions.append((px, py, pz))
             c = math.cos(angle)
             if kind == 1:  # R = Rx(sg * angle): columns 1 and 2 mix
