@@ -13,11 +13,14 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import dynamixel_sdk
 import dynamixel_sdk.port_handler as sdk_port_handler
 import pytest
 from dxl_fixtures import EmulatorFixture, dxl_emulator, dxl_emulator_factory  # noqa: F401
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hs_robot.dynamixel.config import default_config_path
 from hs_robot.dynamixel.emulator import (
@@ -27,7 +30,12 @@ from hs_robot.dynamixel.emulator import (
     EmulatorProcesses,
     parse_faults,
 )
-from hs_robot.dynamixel.emulator.bus import crc16_words, fast_status_packet, status_packet
+from hs_robot.dynamixel.emulator.bus import (
+    FastParser,
+    crc16_words,
+    fast_status_packet,
+    status_packet,
+)
 from hs_robot.dynamixel.protocol import (
     ALERT_BIT,
     ErrorCode,
@@ -734,3 +742,41 @@ def test_emulator_processes_serve_every_bus_in_its_own_process() -> None:
     finally:
         emu.stop()
     assert not emu.running and emu.stats()["left"].packets >= live["left"].packets
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(
+    st.tuples(st.just("packet"), st.integers(0, 0xFE), st.sampled_from((1, 2, 3, 0x55, 0x83)),
+              st.binary(max_size=24) | st.sampled_from((b"\xff\xff\xfd\x01",
+                                                        b"\x00\xff\xff\xfd\xff\xff\xfd"))),
+    st.tuples(st.just("noise"), st.binary(min_size=1, max_size=12)),
+    st.tuples(st.just("corrupt"), st.integers(0, 0xFE), st.binary(max_size=12),
+              st.integers(0, 200)),
+), max_size=8), st.lists(st.integers(1, 40), min_size=1, max_size=6))
+def test_fast_parser_gives_the_protocol_parsers_packets(
+        items: list[Any], cuts: list[int]) -> None:
+    """On any stream (whole, noisy, corrupt or stuffed packets, split at any points) the
+    emulator's fast parser returns the same packets as the protocol module's, in order."""
+    stream = bytearray()
+    for item in items:
+        if item[0] == "packet":
+            stream += build_instruction(item[1], item[2], item[3])
+        elif item[0] == "noise":
+            stream += item[1]
+        else:
+            pkt = bytearray(build_instruction(item[1], 3, item[2]))
+            pkt[item[3] % len(pkt)] ^= 0x5A
+            stream += pkt
+    fast, ref = FastParser(), PacketParser()
+    got: list[Packet] = []
+    want: list[Packet] = []
+    pos, k = 0, 0
+    while pos < len(stream):
+        chunk = bytes(stream[pos:pos + cuts[k % len(cuts)]])
+        pos += len(chunk)
+        k += 1
+        got += fast.feed(chunk)
+        want += ref.feed(chunk)
+        assert fast.pending == ref.pending
+    assert got == want
+    assert FastParser().feed(bytes(stream)) == PacketParser().feed(bytes(stream))

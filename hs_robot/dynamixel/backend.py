@@ -39,13 +39,13 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import queue
 import threading
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar, cast
 
 import numpy as np
 
@@ -125,15 +125,56 @@ class _Slot:
         return (ticks - self.center) / self.scale
 
 
+class _Call(Generic[T]):
+    """One call handed to a bus thread; :meth:`result` waits for it and returns or raises.
+
+    A lock released when the call has run, not a ``concurrent.futures.Future``: every cycle
+    hands two calls per bus to the bus threads and waits for them, and under a profiler the
+    executor's submit and result took ~0.25 of the main thread's 0.52 ms per two-bus cycle
+    (with this: main-thread CPU ~0.20 -> ~0.15 ms per cycle, loop rate +1.5 %).
+    """
+
+    __slots__ = ("_done", "_error", "_fn", "_value")
+
+    def __init__(self, fn: Callable[[], T]) -> None:
+        self._fn = fn
+        self._done = threading.Lock()
+        self._done.acquire()
+        self._value: T | None = None
+        self._error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            self._value = self._fn()
+        except BaseException as exc:  # handed to whoever waits for the result
+            self._error = exc
+        finally:
+            self._done.release()
+
+    def result(self) -> T:
+        """Wait for the call (interruptible, e.g. by Ctrl-C); its value, or raise its error."""
+        with self._done:
+            pass
+        if self._error is not None:
+            raise self._error
+        return cast(T, self._value)
+
+
 class _BusWorker:
-    """A bus with its own thread; every call to the bus runs there."""
+    """A bus with its own thread; every call to the bus runs there, in submission order.
+
+    The thread starts with the first call and ends at :meth:`shutdown`. It is a daemon: a
+    program that exits without ``disconnect`` is not held up by it (the servos' Bus Watchdog
+    stops them when the host goes quiet).
+    """
 
     def __init__(self, bus: DynamixelBus, slots: list[_Slot]) -> None:
         self.bus = bus
         self.slots = slots
         self.by_id = {s.servo.id: s for s in slots}
         self.ids = tuple(sorted(self.by_id))
-        self.executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"dxl-{bus.name}")
+        self._calls: queue.SimpleQueue[_Call[Any] | None] = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
         self.fast = False
         self.firmware: dict[int, int] = {}
         self.latency_ms: int | None = None
@@ -144,11 +185,26 @@ class _BusWorker:
         self.health_regs: dict[int, tuple[Register, ...]] = {
             i: _health_registers(self.by_id[i].servo) for i in self.ids}
 
-    def submit(self, fn: Callable[[_BusWorker], T]) -> Future[T]:
-        return self.executor.submit(fn, self)
+    def submit(self, fn: Callable[[_BusWorker], T]) -> _Call[T]:
+        """Queue ``fn(self)`` for the bus thread."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._serve, name=f"dxl-{self.bus.name}",
+                                            daemon=True)
+            self._thread.start()
+        call = _Call(functools.partial(fn, self))
+        self._calls.put(call)
+        return call
+
+    def _serve(self) -> None:
+        while (call := self._calls.get()) is not None:
+            call.run()
 
     def shutdown(self) -> None:
-        self.executor.shutdown(wait=True)
+        """Run the calls already queued, then end the thread."""
+        if self._thread is not None:
+            self._calls.put(None)
+            self._thread.join()
+            self._thread = None
 
 
 def _health_registers(servo: ServoConfig) -> tuple[Register, ...]:
@@ -267,7 +323,7 @@ class DynamixelBackend(Backend):
         self._health: dict[str, Any] = {}
         self._lock = threading.Lock()  # guards connect/stop/disconnect against each other
         self.cycles = 0
-        self._pending_writes: list[Future[None]] = []
+        self._pending_writes: list[_Call[None]] = []
         self._final_stats: dict[str, dict[str, Any]] = {}
 
     def _descriptions(self, config: str | Path | None) -> dict[str, ArmDescription]:
@@ -298,7 +354,7 @@ class DynamixelBackend(Backend):
         return self._collect({name: w.submit(fn) for name, w in ws.items()})
 
     @staticmethod
-    def _collect(futures: Mapping[str, Future[T]]) -> dict[str, T]:
+    def _collect(futures: Mapping[str, _Call[T]]) -> dict[str, T]:
         """Wait for every bus's result; raise the errors together once all are in."""
         results: dict[str, T] = {}
         errors: list[BaseException] = []
@@ -568,6 +624,10 @@ class DynamixelBackend(Backend):
             wd = {s.servo.id: s.servo.bus_watchdog for s in w.slots if s.servo.bus_watchdog}
             w.bus.sync_write("bus_watchdog", wd)
             w.watchdog_armed = True
+        # Let the other bus threads send their goals before this one builds its read
+        # instruction: that read waits behind this bus's write on the wire anyway, while theirs
+        # would wait for the interpreter (two buses: +2 % loop rate measured).
+        time.sleep(0)
 
     # -- health ----------------------------------------------------------------------------
 

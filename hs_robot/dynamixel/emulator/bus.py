@@ -24,7 +24,7 @@ import termios
 import threading
 import time
 import tty
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 from hs_robot.dynamixel.emulator.faults import Fault
@@ -33,12 +33,14 @@ from hs_robot.dynamixel.protocol import (
     _CRC_TABLE,  # the byte table crc16_words builds on
     BROADCAST_ID,
     HEADER,
+    MAX_LENGTH,
     ErrorCode,
     HardwareError,
     Instruction,
     Packet,
     PacketParser,
     stuff,
+    unstuff,
 )
 
 log = logging.getLogger(__name__)
@@ -49,6 +51,8 @@ _SPEEDS = {getattr(termios, f"B{n}"): n for n in (
     1500000, 2000000, 2500000, 3000000, 3500000, 4000000) if hasattr(termios, f"B{n}")}
 #: A partial packet older than this is dropped, as a servo's inter-byte timeout would.
 _PARTIAL_TIMEOUT_S = 0.1
+#: A header mark followed by its stuffing byte.
+_STUFFED = b"\xff\xff\xfd\xfd"
 #: prctl option (linux/prctl.h) setting the calling thread's timer slack [ns].
 _PR_SET_TIMERSLACK = 29
 
@@ -97,14 +101,17 @@ class _Reply:
 
 
 _CRC_WORD_TABLE: list[int] = []
+_CRC_WORD_LOCK = threading.Lock()
 _WORDS: dict[int, struct.Struct] = {}  # big-endian word unpackers by word count
 
 
 def _build_crc_word_table() -> list[int]:
-    if not _CRC_WORD_TABLE:
-        t8 = _CRC_TABLE
-        _CRC_WORD_TABLE.extend(((t8[w >> 8] << 8) & 0xFFFF) ^ t8[(t8[w >> 8] >> 8) ^ (w & 0xFF)]
-                               for w in range(65536))
+    with _CRC_WORD_LOCK:  # threads must never see a half-filled table
+        if not _CRC_WORD_TABLE:
+            t8 = _CRC_TABLE
+            table = [((t8[w >> 8] << 8) & 0xFFFF) ^ t8[(t8[w >> 8] >> 8) ^ (w & 0xFF)]
+                     for w in range(65536)]
+            _CRC_WORD_TABLE.extend(table)  # one C call: appears whole
     return _CRC_WORD_TABLE
 
 
@@ -162,6 +169,49 @@ def fast_status_packet(segments: Sequence[tuple[int, int, bytes]]) -> bytes:
     return _frame(BROADCAST_ID, body)
 
 
+class FastParser(PacketParser):
+    """:class:`~hs_robot.dynamixel.protocol.PacketParser` with a fast path for the common case:
+    bytes that are whole, intact packets with nothing pending (every host write of the
+    emulated cycle). Anything else (noise, a split or corrupt packet, a partial buffer) goes
+    to the general parser from that point on, so the packets out are the same.
+    """
+
+    def __init__(self, max_length: int = MAX_LENGTH) -> None:
+        super().__init__(max_length)
+        self._limit = max_length
+
+    def feed(self, data: bytes | bytearray | Iterable[int]) -> list[Packet]:
+        if self.pending or not isinstance(data, (bytes, bytearray)):
+            return super().feed(data)
+        out: list[Packet] = []
+        size = len(data)
+        o = 0
+        while o < size:
+            if size - o < 10 or data[o:o + 4] != HEADER:
+                break
+            n = data[o + 5] | data[o + 6] << 8
+            end = o + n + 7
+            if n < 3 or n > self._limit or end > size:
+                break
+            raw = bytes(data[o:end])
+            if crc16_words(raw[:-2]) != (raw[-2] | raw[-1] << 8):
+                break
+            body = raw[7:-2]
+            if _STUFFED in body:
+                body = unstuff(body)
+            inst = body[0]
+            if inst == Instruction.STATUS:
+                if len(body) < 2:
+                    break
+                out.append(Packet(raw[4], inst, body[2:], error=body[1], raw=raw))
+            else:
+                out.append(Packet(raw[4], inst, body[1:], raw=raw))
+            o = end
+        if o < size:
+            out += super().feed(data[o:])
+        return out
+
+
 class EmulatedBus:
     """A pty with servos behind it.
 
@@ -191,7 +241,7 @@ class EmulatedBus:
         self.faults = tuple(faults)
         self._rng = rng or random.Random()
         self.stats = BusStats()
-        self._parser = PacketParser()
+        self._parser = FastParser()
         self._bus_time = 0.0
         self._last_bytes = 0.0
         self._master = -1
@@ -400,16 +450,18 @@ class EmulatedBus:
             return [], False  # another servo's reply (or our own echo): not for us
         pid = pkt.id
         targets = servos if pid == BROADCAST_ID else [s for s in servos if s.id == pid]
-        for s in targets:
-            s.check_watchdog(now)  # motion is advanced where a servo is read or written
+        # Motion is advanced only where a servo is read or written; hearing a packet only
+        # restarts (or first expires) the Bus Watchdog, and a corrupt one not even that.
         if not pkt.crc_ok:
+            for s in targets:
+                s.check_watchdog(now)
             self.stats.crc_errors += 1
             if pid == BROADCAST_ID:
                 return [], False
             return [_Reply(s, status_packet(s.id, s.error_byte(ErrorCode.CRC)))
                     for s in targets if s.status_return_level >= 2], False
         for s in targets:
-            s.touch(now)
+            s.hear(now)
         inst, p = pkt.instruction, pkt.params
         handler = _HANDLERS.get(inst)
         if handler is None:
@@ -546,14 +598,11 @@ class EmulatedBus:
         # previous one, so a servo that does not answer cuts the packet short there.
         segments: list[tuple[EmulatedServo | None, int, int, bytes]] = []
         for s, address, length in items:
-            if s is None or s.status_return_level < 1 or not s.supports_fast_read:
+            slot = None if s is None else s.read_slot(address, length, now)
+            if slot is None:
                 segments.append((None, 0, 0, bytes(length)))
-                continue
-            s.update(now)
-            err, data = s.read(address, length)
-            if err:
-                data = bytes(length)
-            segments.append((s, s.error_byte(err), s.id, data))
+            else:
+                segments.append((s, *slot))
         if segments[0][0] is None:
             return []
         whole = fast_status_packet([(e, i, d) for _s, e, i, d in segments])
@@ -582,7 +631,7 @@ class EmulatedBus:
         for k in range(4, len(p), length + 1):
             s = by_id.get(p[k])
             if s is not None:
-                s.write(address, bytes(p[k + 1:k + 1 + length]), now)
+                s.write(address, p[k + 1:k + 1 + length], now)
         return [], False
 
     def _bulk_write(self, pkt: Packet, targets: list[EmulatedServo], p: bytes,

@@ -312,10 +312,22 @@ class EmulatedServo:
             self._integrate(deadline)
             self._expire_watchdog()
 
-    def update(self, now: float) -> None:
-        """Advance the motion model to ``now`` [s]."""
+    def hear(self, now: float) -> None:
+        """A valid instruction reached the servo at ``now``: the Bus Watchdog expires if it was
+        due before, else starts over."""
         self.check_watchdog(now)
-        self._integrate(now)
+        self._last_rx = now
+
+    def update(self, now: float) -> None:
+        """Advance the motion model to ``now`` [s] (the Bus Watchdog expiring on the way)."""
+        mem = self.mem
+        if mem[self._a_wd] and not self.watchdog_expired and mem[self._a_torque]:
+            deadline = self._last_rx + mem[self._a_wd] * 0.020
+            if now > deadline:
+                self._integrate(deadline)
+                self._expire_watchdog()
+        if now > self._t:
+            self._integrate(now)
 
     def _expire_watchdog(self) -> None:
         self.watchdog_expired = True
@@ -478,6 +490,17 @@ class EmulatedServo:
         if indirect:
             self._refresh_indirect(address, end)
         return 0, bytes(self.mem[address:end])
+
+    def read_slot(self, address: int, length: int, now: float) -> tuple[int, int, bytes] | None:
+        """This servo's slot of a Fast Sync/Bulk Read at ``now``: (error byte, ID, data), data
+        zeroed after an error; None when it takes no part (status return level 0 or firmware
+        without fast reads)."""
+        mem = self.mem
+        if mem[self._a_srl] < 1 or mem[self._a_fw] < self.table.fast_sync_read_min_firmware:
+            return None
+        self.update(now)
+        err, data = self.read(address, length)
+        return self.error_byte(err), mem[self._a_id], bytes(length) if err else data
 
     def _refresh_indirect(self, address: int, end: int) -> None:
         for data_addr, ref_addr in self._indirect:
