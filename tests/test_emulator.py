@@ -22,7 +22,8 @@ from dxl_fixtures import EmulatorFixture, dxl_emulator, dxl_emulator_factory  # 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hs_robot.dynamixel.config import default_config_path
+from hs_robot.dynamixel.bus import DynamixelBus
+from hs_robot.dynamixel.config import BusConfig, default_config_path, load_firmware_config
 from hs_robot.dynamixel.emulator import (
     EmulatedBus,
     EmulatedServo,
@@ -780,3 +781,45 @@ def test_fast_parser_gives_the_protocol_parsers_packets(
         assert fast.pending == ref.pending
     assert got == want
     assert FastParser().feed(bytes(stream)) == PacketParser().feed(bytes(stream))
+
+
+def test_bus_sync_write_sends_the_sdk_group_sync_write_bytes() -> None:
+    """DynamixelBus.sync_write (which builds its packet itself, for speed) puts on the line
+    exactly the packet the SDK's GroupSyncWrite sends for the same goals, and stuffs a goal
+    whose bytes hold FF FF FD as Protocol 2.0 requires."""
+    master, slave = os.openpty()
+    try:
+        os.set_blocking(master, False)
+        path = os.ttyname(slave)
+        servos = [s for _, s in load_firmware_config(None).servos_on_bus("left")]
+        bus = DynamixelBus(BusConfig(name="left", port=path, baud=1_000_000), servos)
+
+        def sent() -> bytes:
+            time.sleep(0.05)
+            return os.read(master, 4096)
+
+        goals = {1: 2048, 2: -5, 3: 0, 4: 4095, 5: 1, 6: 0x7FFFFFFF}
+        bus.open()
+        bus.sync_write("goal_position", goals)
+        ours = sent()
+        stuffed = {**goals, 2: -131073}  # little-endian FF FF FD FF
+        bus.sync_write("goal_position", stuffed)
+        ours_stuffed = sent()
+        bus.close()
+        port = dynamixel_sdk.PortHandler(path)
+        assert port.openPort() and port.setBaudRate(1_000_000)
+        group = dynamixel_sdk.GroupSyncWrite(port, dynamixel_sdk.PacketHandler(2.0),
+                                             A["goal_position"], 4)
+        for i, v in goals.items():
+            group.addParam(i, list((v & 0xFFFFFFFF).to_bytes(4, "little")))
+        assert group.txPacket() == OK
+        theirs = sent()
+        port.closePort()
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert ours == theirs
+    pkt = PacketParser().feed(ours_stuffed)[0]
+    assert pkt.crc_ok and b"\xff\xff\xfd\xfd" in ours_stuffed[7:]
+    assert pkt.params == struct.pack("<HH", A["goal_position"], 4) + b"".join(
+        bytes((i,)) + (v & 0xFFFFFFFF).to_bytes(4, "little") for i, v in stuffed.items())

@@ -20,17 +20,19 @@ import logging
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from hs_robot.dynamixel.config import BusConfig, ServoConfig
+from hs_robot.dynamixel.protocol import BROADCAST_ID, Instruction, build_instruction
 from hs_robot.dynamixel.sdk import (
+    COMM_PORT_BUSY,
     COMM_RX_CORRUPT,
     COMM_SUCCESS,
+    COMM_TX_FAIL,
     ERRBIT_ALERT,
     GroupSyncRead,
-    GroupSyncWrite,
     PacketHandler,
     PortHandler,
     Sdk,
@@ -151,12 +153,6 @@ class _ReadGroup:
     ids: tuple[int, ...]
 
 
-@dataclass
-class _WriteGroup:
-    group: GroupSyncWrite
-    ids: tuple[int, ...] = field(default_factory=tuple)
-
-
 class DynamixelBus:
     """One serial bus and the servos configured on it.
 
@@ -192,7 +188,8 @@ class DynamixelBus:
         self._ph: PacketHandler | None = None
         self._tables: dict[int, ControlTable] = {i: s.table for i, s in self.servos.items()}
         self._read_groups: dict[tuple[int, int, tuple[int, ...]], _ReadGroup] = {}
-        self._write_groups: dict[tuple[int, int], _WriteGroup] = {}
+        # (register name, IDs) -> the register, for sync writes already validated.
+        self._write_plans: dict[tuple[str, tuple[int, ...]], Register] = {}
 
     # -- port ------------------------------------------------------------------------------
 
@@ -247,14 +244,14 @@ class DynamixelBus:
         self._port = port
         self._ph = self.sdk.packet_handler(PROTOCOL_VERSION)
         self._read_groups.clear()
-        self._write_groups.clear()
+        self._write_plans.clear()
 
     def close(self) -> None:
         """Close the port. Safe to call twice."""
         port, self._port = self._port, None
         self._ph = None
         self._read_groups.clear()
-        self._write_groups.clear()
+        self._write_plans.clear()
         if port is not None:
             try:
                 port.closePort()
@@ -535,7 +532,14 @@ class DynamixelBus:
     def sync_write(self, name: str, values: Mapping[int, int]) -> None:
         """Write one named register on several servos with one sync write (no replies).
 
-        Every servo's register must sit at the same address with the same size.
+        Every servo's register must sit at the same address with the same size. The packet is
+        the one the SDK's ``GroupSyncWrite`` sends, byte for byte, built here by
+        :mod:`~hs_robot.dynamixel.protocol` and written through the SDK's port as its
+        ``txPacket`` does (busy check, input flushed, length checked): this runs for every
+        bus every cycle, and the SDK's per-byte stuffing and CRC loops cost ~25 us more per
+        packet (two buses: 2.4 % of the loop rate). Where a value's bytes hold ``FF FF FD``
+        the packet is stuffed as Protocol 2.0 requires (dynamixel-sdk 4.1.0 sends it
+        unstuffed: its ``txPacket`` ignores what ``addStuffing`` returns).
 
         Raises:
             BackendError: the layouts differ between the servos' models.
@@ -544,23 +548,35 @@ class DynamixelBus:
         if not values:
             return
         ids = tuple(values)
-        regs = [self.register(i, name) for i in ids]
-        reg = regs[0]
-        if any(r.address != reg.address or r.size != reg.size for r in regs):
-            raise BackendError(f"{self._where()}: {name} sits at different addresses on IDs "
-                               f"{list(ids)}; cannot sync write")
-        if not reg.writable:
-            raise BackendError(f"{self._where()}: register {name} is read-only")
-        wg = self._write_group(reg.address, reg.size)
-        wg.group.clearParam()
+        reg = self._write_plans.get((name, ids))
+        if reg is None:  # checked once per register and ID list
+            regs = [self.register(i, name) for i in ids]
+            reg = regs[0]
+            if any(r.address != reg.address or r.size != reg.size for r in regs):
+                raise BackendError(f"{self._where()}: {name} sits at different addresses on "
+                                   f"IDs {list(ids)}; cannot sync write")
+            if not reg.writable:
+                raise BackendError(f"{self._where()}: register {name} is read-only")
+            self._write_plans[(name, ids)] = reg
+        port, _ = self._require()
+        size, encode = reg.size, reg.encode
+        params = bytearray((reg.address & 0xFF, reg.address >> 8, size & 0xFF, size >> 8))
         for i, v in values.items():
-            wg.group.addParam(i, list(reg.encode(int(v)).to_bytes(reg.size, "little")))
+            params.append(i)
+            params += encode(int(v)).to_bytes(size, "little")
+        packet = build_instruction(BROADCAST_ID, Instruction.SYNC_WRITE, params)
         self.stats.writes += 1
-        try:
-            result = wg.group.txPacket()
-        except OSError as exc:
-            self.stats.write_failures += 1
-            raise HardwareFaultError(f"{self._where()}: sync write of {name}: {exc}") from None
+        if port.is_using:
+            result = COMM_PORT_BUSY
+        else:
+            try:
+                port.clearPort()
+                written = port.writePort(packet)
+            except OSError as exc:
+                self.stats.write_failures += 1
+                raise HardwareFaultError(f"{self._where()}: sync write of {name}: {exc}") \
+                    from None
+            result = COMM_SUCCESS if written == len(packet) else COMM_TX_FAIL
         if result != COMM_SUCCESS:
             self.stats.write_failures += 1
             text = self.comm_text(result)
@@ -579,15 +595,6 @@ class DynamixelBus:
             rg = _ReadGroup(group, start, length, ids)
             self._read_groups[key] = rg
         return rg
-
-    def _write_group(self, start: int, length: int) -> _WriteGroup:
-        key = (start, length)
-        wg = self._write_groups.get(key)
-        if wg is None:
-            port, ph = self._require()
-            wg = _WriteGroup(self.sdk.group_sync_write(port, ph, start, length))
-            self._write_groups[key] = wg
-        return wg
 
 
 __all__ = [

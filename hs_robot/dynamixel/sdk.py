@@ -31,6 +31,8 @@ from hs_robot.errors import BackendError
 
 #: Communication result codes (``dynamixel_sdk.robotis_def``).
 COMM_SUCCESS = 0
+COMM_PORT_BUSY = -1000
+COMM_TX_FAIL = -1001
 COMM_RX_TIMEOUT = -3001
 COMM_RX_CORRUPT = -3002
 #: Broadcast ID: instructions to it get no status packet (except ping and the group reads).
@@ -73,6 +75,8 @@ class PortHandler(Protocol):
     def getBytesAvailable(self) -> int: ...  # noqa: N802
 
     def readPort(self, length: int) -> bytes: ...  # noqa: N802
+
+    def writePort(self, packet: bytes) -> int: ...  # noqa: N802
 
 
 class PacketHandler(Protocol):
