@@ -14,8 +14,9 @@ done once where it can be: register addresses are plain integers, what a write o
 range touches is worked out once per range, the motion limits are recomputed only when a register
 they come from changes, and the present-state registers are packed only when something reads
 them. Motion is advanced lazily, from the clock, when the servo is read or written (a broadcast
-packet only checks the Bus Watchdog), which gives the same trajectory as advancing it on every
-packet: between two instructions nothing the motion depends on changes.
+packet only checks the Bus Watchdog): between two of those nothing the motion depends on
+changes, so the trajectory is the one advancing it on every packet gives (within a tick: the
+integration substeps fall at other instants; a test checks it).
 """
 
 from __future__ import annotations
