@@ -13,6 +13,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import pytest
+
+from hs_robot.errors import HardwareFaultError
 
 if TYPE_CHECKING:
     from dxl_fixtures import EmulatorFixture
@@ -60,3 +63,33 @@ def test_sigterm_mid_handshake_turns_torque_off_and_writes_outputs(
     assert r["outcome"] == "aborted" and r["fault"] == "terminated (SIGTERM)"
     with np.load(record) as rec:
         assert len(rec["t"]) > 0
+
+
+def test_safe_stop_attempts_every_servo_when_an_adapter_is_pulled(
+        dxl_emulator: EmulatorFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An adapter that fails mid-stop (termios error, not an HsRobotError) does not end the
+    stop: every servo on it is attempted, the other bus's servos get torque off, and the stop
+    reports a HardwareFaultError naming the failed bus."""
+    import termios
+
+    from hs_robot.arm import ArmModel
+    from hs_robot.dynamixel.backend import DynamixelBackend
+
+    arms = {n: ArmModel.default() for n in ("left", "right")}
+    backend = DynamixelBackend(arms, ports_file=dxl_emulator.ports_file)
+    backend.connect()
+    left_bus = backend._workers["left"].bus
+    attempts: list[int] = []
+
+    def pulled(servo_id: int, *args: object, **kwargs: object) -> None:
+        attempts.append(servo_id)
+        raise termios.error(5, "Input/output error")
+
+    monkeypatch.setattr(left_bus, "write", pulled)
+    with pytest.raises(HardwareFaultError, match="bus left: safe stop incomplete"):
+        backend.safe_stop()
+    assert sorted(attempts) == [1, 2, 3, 4, 5, 6]
+    right = [s for _, s in dxl_emulator.emulator.servos("right")]
+    assert right and not any(s.torque_enabled for s in right)
+    monkeypatch.undo()
+    backend.disconnect()

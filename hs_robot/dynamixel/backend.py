@@ -709,15 +709,18 @@ class DynamixelBackend(Backend):
         bus = w.bus
         if not bus.is_open:
             return
-        bus.release_port()  # an interrupted packet must not leave the port "busy"
         errors: list[str] = []
+        try:
+            bus.release_port()  # an interrupted packet must not leave the port "busy"
+        except Exception as exc:
+            errors.append(f"releasing the port: {exc}")
         policy = {a: self.config.arms[a].safe_stop for a in self.arms}
         hold = [s for s in w.slots if policy[s.arm] == "hold"]
         off = [s for s in w.slots if policy[s.arm] != "hold"]
         for slot in off:
             try:
                 bus.write(slot.servo.id, "torque_enable", 0)
-            except HsRobotError as exc:
+            except Exception as exc:  # a pulled adapter raises termios/OS errors: go on anyway
                 errors.append(f"torque off ID {slot.servo.id} ({slot.arm}/{slot.servo.joint}): "
                               f"{exc}")
         for slot in hold:
@@ -725,7 +728,7 @@ class DynamixelBackend(Backend):
             try:
                 bus.write(i, "bus_watchdog", 0)  # keep holding after the host goes away
                 bus.write(i, "goal_position", bus.read(i, "present_position"))
-            except HsRobotError as exc:
+            except Exception as exc:  # each servo is attempted whatever the others did
                 errors.append(f"hold ID {i} ({slot.arm}/{slot.servo.joint}): {exc}")
         for e in errors:
             log.error("dynamixel safe stop, bus %s: %s", bus.name, e)
@@ -738,7 +741,7 @@ class DynamixelBackend(Backend):
         if self._workers and not self._stopped:
             try:
                 self.safe_stop()
-            except HsRobotError as exc:
+            except Exception as exc:  # the ports are closed whatever happened
                 log.error("dynamixel: safe stop at disconnect: %s", exc)
         with self._lock:
             self._close_all()
