@@ -18,6 +18,7 @@ the IK solvers, and the task-priority helpers of the orientation paths.
 
 from __future__ import annotations
 
+import abc
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields, replace
@@ -28,7 +29,7 @@ import numpy.typing as npt
 
 from hs_robot.arm import ArmModel, Chain
 from hs_robot.config import check_float
-from hs_robot.controllers.base import HandTarget, StepResult
+from hs_robot.controllers.base import Controller, HandTarget, StepResult
 from hs_robot.errors import ConfigError
 from hs_robot.safety import limit_command
 
@@ -380,6 +381,45 @@ class Predictor:
         self._q = frame.q
         self._target = frame.position
         self._dt = frame.dt
+
+
+class TaskPrioritySolver(Controller):
+    """Shared frame of the Jacobian solvers (JT, DLS): a position-only path and a path with an
+    orientation task, both warm-started by a :class:`Predictor` when ``config.predict``.
+
+    Subclasses set ``config`` (a :class:`SolverConfig` with ``predict``) and implement the two
+    paths, each returning (q, forward kinematics at q, iterations).
+    """
+
+    config: Any
+
+    def __init__(self, arm: ArmModel, **params: Any) -> None:
+        super().__init__(arm, **params)
+        self._predictor = Predictor()
+
+    def reset(self) -> None:
+        self._predictor.reset()
+
+    def solve(
+        self, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike, dt: float
+    ) -> StepResult:
+        frame = begin(self.arm, q, target, dt)
+        start = self._predictor.guess(frame) if self.config.predict else list(frame.q)
+        if frame.normal is None and frame.finger is None:
+            qs, chain, its = self._solve_position(frame, start)
+        else:
+            qs, chain, its = self._solve_oriented(frame, start)
+        result = finish(self.arm, frame, qs, its, self.config.reach_tolerance_m, chain=chain)
+        self._predictor.update(frame)
+        return result
+
+    @abc.abstractmethod
+    def _solve_position(self, frame: Frame, q: list[float]) -> tuple[list[float], Chain, int]:
+        """Iterations toward a position-only target."""
+
+    @abc.abstractmethod
+    def _solve_oriented(self, frame: Frame, q: list[float]) -> tuple[list[float], Chain, int]:
+        """Iterations toward a target with a hand orientation."""
 
 
 # --- coordinate-wise sweeps (CCD, fuzzy) ---------------------------------------------------------

@@ -37,7 +37,6 @@ import numpy.typing as npt
 from hs_robot.arm import ArmModel, Chain
 from hs_robot.config import check_float
 from hs_robot.controllers import _common as cm
-from hs_robot.controllers.base import Controller, HandTarget, StepResult
 
 FloatArray = npt.NDArray[np.float64]
 #: The orientation step runs in floats while the position Jacobian's smallest singular value
@@ -91,10 +90,11 @@ class DLSConfig(cm.SolverConfig):
         cm.check_bool(self.predict, src, "predict")
 
 
-class DampedLeastSquaresController(Controller):
+class DampedLeastSquaresController(cm.TaskPrioritySolver):
     """Damped-least-squares IK controller (``"dls"``); parameters: see :class:`DLSConfig`."""
 
     name = "dls"
+    config: DLSConfig
 
     def __init__(self, arm: ArmModel, config: DLSConfig | None = None, **params: Any) -> None:
         super().__init__(arm)
@@ -105,10 +105,6 @@ class DampedLeastSquaresController(Controller):
         self._lmin2 = (self.config.damping_floor_reach * r) ** 2
         self._sigma_tol = 1e-6 * r
         self._float_sigma2 = (_FLOAT_SIGMA_REACH * r) ** 2
-        self._predictor = cm.Predictor()
-
-    def reset(self) -> None:
-        self._predictor.reset()
 
     def damping(self, sigma_min2: float) -> float:
         """lambda^2 [m^2/rad^2] for a squared smallest singular value [m^2/rad^2]."""
@@ -116,19 +112,6 @@ class DampedLeastSquaresController(Controller):
         if sigma_min2 < self._eps2:
             lam2 += self._lmax2 * (1.0 - sigma_min2 / self._eps2)
         return lam2
-
-    def solve(
-        self, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike, dt: float
-    ) -> StepResult:
-        frame = cm.begin(self.arm, q, target, dt)
-        start = self._predictor.guess(frame) if self.config.predict else list(frame.q)
-        if frame.normal is None and frame.finger is None:
-            qs, chain, its = self._solve_position(frame, start)
-        else:
-            qs, chain, its = self._solve_oriented(frame, start)
-        result = cm.finish(self.arm, frame, qs, its, self.config.reach_tolerance_m, chain=chain)
-        self._predictor.update(frame)
-        return result
 
     # --- position only: plain floats -------------------------------------------------------------
     def _solve_position(self, frame: cm.Frame, q: list[float]) -> tuple[list[float], Chain, int]:

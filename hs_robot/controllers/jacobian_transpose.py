@@ -19,7 +19,6 @@ only serves the SVD projector where the position Jacobian is rank deficient.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,7 +28,6 @@ import numpy.typing as npt
 from hs_robot.arm import ArmModel, Chain
 from hs_robot.config import check_float
 from hs_robot.controllers import _common as cm
-from hs_robot.controllers.base import Controller, HandTarget, StepResult
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -63,31 +61,15 @@ class JTConfig(cm.SolverConfig):
         cm.check_bool(self.predict, src, "predict")
 
 
-class JacobianTransposeController(Controller):
+class JacobianTransposeController(cm.TaskPrioritySolver):
     """Jacobian-transpose IK controller (``"jt"``); parameters: see :class:`JTConfig`."""
 
     name = "jt"
+    config: JTConfig
 
     def __init__(self, arm: ArmModel, config: JTConfig | None = None, **params: Any) -> None:
         super().__init__(arm)
         self.config = cm.build_config(JTConfig, config, params, "jt controller")
-        self._predictor = cm.Predictor()
-
-    def reset(self) -> None:
-        self._predictor.reset()
-
-    def solve(
-        self, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike, dt: float
-    ) -> StepResult:
-        frame = cm.begin(self.arm, q, target, dt)
-        start = self._predictor.guess(frame) if self.config.predict else list(frame.q)
-        if frame.normal is None and frame.finger is None:
-            qs, chain, its = self._solve_position(frame, start)
-        else:
-            qs, chain, its = self._solve_oriented(frame, start)
-        result = cm.finish(self.arm, frame, qs, its, self.config.reach_tolerance_m, chain=chain)
-        self._predictor.update(frame)
-        return result
 
     def _solve_position(self, frame: cm.Frame, q: list[float]
                         ) -> tuple[list[float], Chain, int]:
