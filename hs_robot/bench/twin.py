@@ -17,8 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from hs_robot.bench import median_of
-from hs_robot.cli.common import int_arg, print_progress
+from hs_robot.bench import add_repeat_arguments, median_of, run_repeated
 
 #: Table 2's four configurations.
 BENCH_CONFIGS: tuple[tuple[str, str], ...] = (
@@ -40,23 +39,11 @@ Progress = Callable[[int, int, str], None]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--repeats", default="3", help="runs per configuration, 1..20 (default 3)")
-    parser.add_argument("--shakes", default="3", help="shakes per handshake, 1..50 (default 3)")
+    add_repeat_arguments(parser, repeats=3, max_repeats=20)
 
 
 def run(args: argparse.Namespace) -> int:
-    from hs_robot.handshake.run import write_json
-
-    repeats = int_arg(args.repeats, "--repeats", 1, 20)
-    shakes = int_arg(args.shakes, "--shakes", 1, 50)
-
-
-    data = measure(BENCH_CONFIGS, repeats=repeats, shakes=shakes, progress=print_progress)
-    print(table(data))
-    if args.json:
-        write_json(args.json, data)
-        print(f"json: {args.json}")
-    return 0
+    return run_repeated(args, measure, table)
 
 
 def measure(
