@@ -63,6 +63,35 @@ class SolverConfig:
                     lo_open=True)
 
 
+@dataclass(frozen=True)
+class JacobianSolverConfig(SolverConfig):
+    """Parameters the Jacobian solvers (JT, DLS) share.
+
+    Attributes:
+        iterations: maximum iterations per frame.
+        error_clamp_reach: the position error followed in one step is clamped to this fraction
+            of the arm's reach, keeping each step where the linearisation holds.
+        orientation_clamp: largest hand-direction error followed in one step (unit vectors'
+            difference, 0.5 is about 29 degrees).
+        predict: warm-start each frame from the last joint increment while the target moves.
+    """
+
+    iterations: int = 1
+    error_clamp_reach: float = 0.2
+    orientation_clamp: float = 0.5
+    predict: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        src = type(self).__name__
+        check_int(self.iterations, src, "iterations", 1, 1000)
+        check_float(self.error_clamp_reach, src, "error_clamp_reach", lo=0.0, hi=10.0,
+                    lo_open=True)
+        check_float(self.orientation_clamp, src, "orientation_clamp", lo=0.0, hi=2.0,
+                    lo_open=True)
+        check_bool(self.predict, src, "predict")
+
+
 def check_int(value: object, source: str, field: str, lo: int, hi: int) -> int:
     """An integer in [lo, hi], or ConfigError naming the field and range."""
     if isinstance(value, bool) or not isinstance(value, int):

@@ -46,19 +46,16 @@ _FLOAT_SIGMA_REACH = 1e-2
 
 
 @dataclass(frozen=True)
-class DLSConfig(cm.SolverConfig):
+class DLSConfig(cm.JacobianSolverConfig):
     """Damped-least-squares parameters (lengths as fractions of the arm's reach).
 
     Attributes:
-        iterations: maximum Gauss-Newton steps per frame.
+        iterations: maximum Gauss-Newton steps per frame (error_clamp_reach, orientation_clamp
+            and predict: see :class:`~hs_robot.controllers._common.JacobianSolverConfig`).
         singular_threshold_reach: eps, the sigma_min [m/rad] below which damping starts.
         max_damping_reach: lambda_max [m/rad], the damping at a singularity.
         damping_floor_reach: damping always present [m/rad].
-        error_clamp_reach: largest error followed in one step.
         orientation_damping: damping of the secondary (orientation) task [1/rad].
-        orientation_clamp: largest hand-direction error followed in one step (unit vectors'
-            difference, 0.5 is about 29 degrees).
-        predict: warm-start each frame from the last joint increment while the target moves.
         reach_margin: a target beyond the reach sphere is replaced by the sphere's nearest
             point pulled this fraction of the reach inside (the arm then stops just short of
             stretched, away from the singularity).
@@ -68,26 +65,17 @@ class DLSConfig(cm.SolverConfig):
     singular_threshold_reach: float = 0.1
     max_damping_reach: float = 0.05
     damping_floor_reach: float = 1e-3
-    error_clamp_reach: float = 0.2
     orientation_damping: float = 0.1
-    orientation_clamp: float = 0.5
-    predict: bool = False
     reach_margin: float = 0.005
 
     def __post_init__(self) -> None:
         super().__post_init__()
         src = "DLSConfig"
-        cm.check_int(self.iterations, src, "iterations", 1, 1000)
         for name in ("singular_threshold_reach", "max_damping_reach", "damping_floor_reach"):
             check_float(getattr(self, name), src, name, lo=0.0, hi=1.0, lo_open=True)
-        check_float(self.error_clamp_reach, src, "error_clamp_reach", lo=0.0, hi=10.0,
-                    lo_open=True)
         check_float(self.orientation_damping, src, "orientation_damping", lo=0.0, hi=10.0,
                     lo_open=True)
-        check_float(self.orientation_clamp, src, "orientation_clamp", lo=0.0, hi=2.0,
-                    lo_open=True)
         check_float(self.reach_margin, src, "reach_margin", lo=0.0, hi=0.5)
-        cm.check_bool(self.predict, src, "predict")
 
 
 class DampedLeastSquaresController(cm.TaskPrioritySolver):

@@ -26,39 +26,19 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm import ArmModel, Chain
-from hs_robot.config import check_float
 from hs_robot.controllers import _common as cm
 
 FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
-class JTConfig(cm.SolverConfig):
-    """Jacobian-transpose parameters.
-
-    Attributes:
-        iterations: maximum gradient steps per frame.
-        error_clamp_reach: the error followed in one step is clamped to this fraction of the
-            arm's reach, keeping each step where the linearisation holds (Buss's clamping).
-        predict: warm-start each frame from the last joint increment while the target moves.
-        orientation_clamp: largest hand-direction error followed in one step (unit vectors'
-            difference, 0.5 is about 29 degrees).
-    """
+class JTConfig(cm.JacobianSolverConfig):
+    """Jacobian-transpose parameters (see :class:`~hs_robot.controllers._common.
+    JacobianSolverConfig`): 3 gradient steps per frame, Buss's error clamp at 0.2 of the reach,
+    warm-started while the target moves."""
 
     iterations: int = 3
-    error_clamp_reach: float = 0.2
     predict: bool = True
-    orientation_clamp: float = 0.5
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        src = "JTConfig"
-        cm.check_int(self.iterations, src, "iterations", 1, 1000)
-        check_float(self.error_clamp_reach, src, "error_clamp_reach", lo=0.0, hi=10.0,
-                    lo_open=True)
-        check_float(self.orientation_clamp, src, "orientation_clamp", lo=0.0, hi=2.0,
-                    lo_open=True)
-        cm.check_bool(self.predict, src, "predict")
 
 
 class JacobianTransposeController(cm.TaskPrioritySolver):
