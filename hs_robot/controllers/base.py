@@ -1,8 +1,10 @@
 """The controller interface: hand target in, next joint angles out.
 
 Every controller returns joint angles inside the joint limits and within one frame's speed limit
-of the input angles (it applies :func:`hs_robot.safety.limit_command` itself). An unreachable
-target is approached as closely as the arm allows and flagged in :class:`StepResult`; a
+of the input angles: inside the feasible box of :mod:`hs_robot.safety`, the set its
+:func:`~hs_robot.safety.limit_command` projects onto (a result outside would go through it). A
+target outside the workspace is approached as closely as the arm allows and flagged in
+:class:`StepResult` (``reachable``), as is a hand that stalls short of a target (``stalled``); a
 non-finite target raises ``ValueError`` before any state changes.
 """
 
@@ -87,6 +89,20 @@ def _checked(value: npt.ArrayLike, what: str, unit: bool) -> FloatArray:
     return _unit3(x, y, z, what) if unit else _vec3(x, y, z, what)
 
 
+def target_position(value: npt.ArrayLike) -> tuple[float, float, float]:
+    """A bare position target [m] as three floats, checked as :class:`HandTarget` checks one.
+
+    The controllers take a position without building a HandTarget around it.
+
+    Raises:
+        ValueError: not 3 components, or not finite.
+    """
+    x, y, z = _as3(value, "target position")
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise ValueError(f"target position must be finite, got {[x, y, z]}")
+    return x, y, z
+
+
 def _floats3(value: Sequence[float], what: str) -> tuple[float, float, float]:
     if len(value) != 3:
         raise ValueError(f"{what} must have 3 components, got {len(value)}")
@@ -167,16 +183,27 @@ class StepResult(NamedTuple):
 
     Attributes:
         q: (n,) next joint angles [rad], inside limits and speed limits.
-        reachable: False when the target lies outside the arm's reach (or its joint limits keep
-            the hand from it); the controller then moves toward the closest reachable point.
-        iterations: solver iterations (or substeps) used this frame.
+        reachable: False when the target position lies outside the arm's workspace (no joint
+            angles within the limits put the hand within ``reach_tolerance_m`` of it); the
+            controller then moves toward the closest point it finds. It is False at once for a
+            target beyond the reach sphere; otherwise it is decided by a global search when the
+            hand stalls short of the target (see ``stalled``, and
+            :mod:`hs_robot.controllers.global_reach`), and True until then.
+        iterations: solver iterations (or substeps) used this frame (0 on a frame that follows
+            the joint-space path to a goal posture).
         position_error_m: distance from the hand at ``q`` to the target position [m].
+        stalled: True when the hand has come to rest more than ``reach_tolerance_m`` short of
+            the target where no joint, within its limits, can bring it closer: a local minimum
+            of the distance (the target outside the workspace, or behind the limits from this
+            posture). Global reach then moves the arm to a goal posture if one reaches the
+            target.
     """
 
     q: FloatArray
     reachable: bool
     iterations: int
     position_error_m: float
+    stalled: bool = False
 
 
 class Controller(abc.ABC):

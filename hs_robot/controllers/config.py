@@ -38,12 +38,17 @@ class SolverConfig:
     Attributes:
         tolerance_m: the solver stops iterating within a frame once the hand is this close to the
             target [m].
-        reach_tolerance_m: a hand farther than this from the target, with no joint able to bring
-            it closer, marks the target unreachable [m].
+        reach_tolerance_m: the target counts as reached within this distance [m]; a hand
+            resting farther from it, with no joint able to bring it closer, has stalled, and a
+            target no posture brings the hand this close to is unreachable.
+        global_reach: when the hand stalls short of a static target, search the joint space for
+            a posture that reaches it and move there (:mod:`hs_robot.controllers.global_reach`).
+            Without it ``reachable`` is False only beyond the reach sphere.
     """
 
     tolerance_m: float = 1e-5
     reach_tolerance_m: float = 1e-3
+    global_reach: bool = True
 
     def __post_init__(self) -> None:
         """Validate the fields; ConfigError names the field and its valid range."""
@@ -51,6 +56,7 @@ class SolverConfig:
         check_float(self.tolerance_m, src, "tolerance_m", lo=0.0, hi=0.1, lo_open=True)
         check_float(self.reach_tolerance_m, src, "reach_tolerance_m", lo=0.0, hi=1.0,
                     lo_open=True)
+        check_bool(self.global_reach, src, "global_reach")
 
 
 @dataclass(frozen=True)
@@ -64,12 +70,20 @@ class JacobianSolverConfig(SolverConfig):
         orientation_clamp: largest hand-direction error followed in one step (unit vectors'
             difference, 0.5 is about 29 degrees).
         predict: warm-start each frame from the last joint increment while the target moves.
+        predict_curvature: how much of the change of the last increment the warm start carries
+            on too (0: first-order prediction, 1: quadratic extrapolation).
+        reach_margin: a target beyond the reach sphere is replaced by the sphere's nearest
+            point pulled this fraction of the reach inside (the arm then stops just short of
+            stretched, away from the singularity, where steps toward a point beyond it
+            overshoot back and forth).
     """
 
     iterations: int = 1
     error_clamp_reach: float = 0.2
     orientation_clamp: float = 0.5
     predict: bool = False
+    predict_curvature: float = 0.0
+    reach_margin: float = 0.005
 
     def __post_init__(self) -> None:
         """Validate the fields; ConfigError names the field and its valid range."""
@@ -81,6 +95,8 @@ class JacobianSolverConfig(SolverConfig):
         check_float(self.orientation_clamp, src, "orientation_clamp", lo=0.0, hi=2.0,
                     lo_open=True)
         check_bool(self.predict, src, "predict")
+        check_float(self.predict_curvature, src, "predict_curvature", lo=0.0, hi=1.0)
+        check_float(self.reach_margin, src, "reach_margin", lo=0.0, hi=0.5)
 
 
 C = TypeVar("C", bound=SolverConfig)

@@ -179,3 +179,91 @@ def solve_spd(m: Sequence[Sequence[float]], e: Sequence[float]) -> list[float]:
             s -= low[p][a] * y[p]
         y[a] = s / low[a][a]
     return y
+
+
+
+def solve_gram(rows: Sequence[Sequence[float]], e: Sequence[float], damping2: float
+               ) -> list[float]:
+    """Solve (R R^T + damping2 I) y = e for the k rows R (k, n), damping2 > 0.
+
+    k = 2 (one hand direction on its tangent rows) in closed form, any other k by
+    :func:`solve_spd`.
+    """
+    k = len(rows)
+    if k == 2:
+        r0, r1 = rows
+        g00 = g01 = g11 = 0.0
+        for a, b in zip(r0, r1):
+            g00 += a * a
+            g01 += a * b
+            g11 += b * b
+        g00 += damping2
+        g11 += damping2
+        inv = 1.0 / (g00 * g11 - g01 * g01)
+        e0, e1 = e
+        return [(g11 * e0 - g01 * e1) * inv, (g00 * e1 - g01 * e0) * inv]
+    gram: list[list[float]] = []
+    for r, ra in enumerate(rows):
+        line: list[float] = []
+        for c in range(r + 1):
+            acc = damping2 if c == r else 0.0
+            for a, b in zip(ra, rows[c]):
+                acc += a * b
+            line.append(acc)
+        gram.append(line)
+    return solve_spd(gram, e)
+
+# --- conjugate residuals on a symmetric 3x3 system ------------------------------------------------
+def conjugate_residual3(a: Sym3, e: Vec3, steps: int, min_gain2: float = 0.0) -> Vec3:
+    """y approximately solving A y = e, by ``steps`` conjugate-residual steps from y = 0.
+
+    The conjugate residual method (Stiefel 1955) minimises |e - A y| over the Krylov space of
+    (A, e) one dimension per step; for a 3x3 A three steps solve the system (up to round-off).
+    With A = J J^T the joint step J^T y of the first is the transpose step along J^T e with
+    Buss's step size <e, J J^T e> / |J J^T e|^2, and every later one adds J^T of a task-space
+    direction made conjugate to the ones before: the Jacobian-transpose method with conjugate
+    directions, which never inverts or factors anything.
+
+    Args:
+        a: the symmetric positive semi-definite matrix A.
+        e: the right-hand side.
+        steps: at most this many steps (1: Buss's transpose step).
+        min_gain2: a direction p whose joint motion J^T p moves the task less than this,
+            |A p|^2 < min_gain2 p^T A p (near a singularity, where it would ask for a large
+            joint motion), ends the iteration before it is taken.
+    """
+    a00, a01, a02, a11, a12, a22 = a
+    y0 = y1 = y2 = 0.0
+    r0, r1, r2 = e
+    p0, p1, p2 = r0, r1, r2
+    ar0 = ap0 = a00 * r0 + a01 * r1 + a02 * r2  # A r, = A p for the first direction
+    ar1 = ap1 = a01 * r0 + a11 * r1 + a12 * r2
+    ar2 = ap2 = a02 * r0 + a12 * r1 + a22 * r2
+    rar = pap = r0 * ar0 + r1 * ar1 + r2 * ar2  # <r, A r>
+    k = 0
+    while True:
+        apap = ap0 * ap0 + ap1 * ap1 + ap2 * ap2
+        if apap <= 0.0 or apap < min_gain2 * pap:
+            break
+        alpha = rar / apap
+        y0 += alpha * p0
+        y1 += alpha * p1
+        y2 += alpha * p2
+        k += 1
+        if k == steps:
+            break
+        r0 -= alpha * ap0
+        r1 -= alpha * ap1
+        r2 -= alpha * ap2
+        ar0 = a00 * r0 + a01 * r1 + a02 * r2
+        ar1 = a01 * r0 + a11 * r1 + a12 * r2
+        ar2 = a02 * r0 + a12 * r1 + a22 * r2
+        rar_new = r0 * ar0 + r1 * ar1 + r2 * ar2
+        if rar_new <= 1e-30 * rar:
+            break
+        beta = rar_new / rar
+        rar = rar_new
+        p0, p1, p2 = r0 + beta * p0, r1 + beta * p1, r2 + beta * p2
+        ap0, ap1, ap2 = ar0 + beta * ap0, ar1 + beta * ap1, ar2 + beta * ap2
+        pap = p0 * ap0 + p1 * ap1 + p2 * ap2
+    return y0, y1, y2

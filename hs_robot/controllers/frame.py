@@ -2,16 +2,17 @@
 
 Every controller step has the same frame around its own solver:
 
-1. :func:`begin` validates the target (through :meth:`HandTarget.of`, so a non-finite target
+1. :func:`begin` validates the target (as :class:`HandTarget` does, so a non-finite target
    raises ``ValueError`` before anything else happens), the joint angles and ``dt``, and takes
    this frame's *feasible box* from :func:`hs_robot.safety.feasible_box`: the joint limits
    intersected with ``max_speed * dt`` around the input angles. Solvers keep their iterates
    inside it (:func:`clip_step`), so what they converge to is what the arm can actually do in
    one frame.
 2. The solver iterates in plain floats (numpy's per-call overhead dominates on 3-vectors).
-3. :func:`finish` passes the result through :func:`hs_robot.safety.limit_command` (the one shared
-   clamp; it projects onto the same box, so for an in-box iterate it changes nothing) and judges
-   reachability (:mod:`hs_robot.controllers.reach`).
+3. :func:`finish` makes the result admissible: an iterate inside the box is what
+   :func:`hs_robot.safety.limit_command` (the one shared clamp, which projects onto the same
+   box) would return unchanged, anything else goes through it. Then it flags a target beyond
+   the reach sphere and a hand stalled short of the target (:mod:`hs_robot.controllers.reach`).
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm import ArmModel, Chain
-from hs_robot.controllers.arm_facts import arm_facts
-from hs_robot.controllers.base import HandTarget, StepResult
+from hs_robot.controllers.arm_facts import ArmFacts, arm_facts
+from hs_robot.controllers.base import HandTarget, StepResult, target_position
 from hs_robot.controllers.floatmath import Vec3
 from hs_robot.controllers.reach import beyond_reach, stalled
 from hs_robot.safety import feasible_box, limit_command
@@ -41,7 +42,6 @@ class Frame(NamedTuple):
     """One prepared controller step.
 
     Attributes:
-        target: the validated target.
         position: target position [m].
         normal: desired palm normal (unit), or None.
         finger: desired finger direction (unit), or None.
@@ -53,7 +53,6 @@ class Frame(NamedTuple):
         dt: frame period [s].
     """
 
-    target: HandTarget
     position: Vec3
     normal: Vec3 | None
     finger: Vec3 | None
@@ -77,14 +76,22 @@ def _vec(v: FloatArray | None) -> Vec3 | None:
 
 
 def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike,
-          dt: float) -> Frame:
+          dt: float, facts: ArmFacts | None = None) -> Frame:
     """Validate one step's inputs and compute its feasible box.
+
+    ``target`` is a :class:`HandTarget` or a bare position, checked as its constructor checks
+    one; ``facts`` are ``arm_facts(arm)`` if the caller keeps them.
 
     Raises:
         ValueError: a non-finite or malformed target, joint vector or ``dt``. Nothing has been
             changed when it is raised: callers change their state only after this returns.
     """
-    tgt = HandTarget.of(target)
+    if isinstance(target, HandTarget):
+        px, py, pz = target.position.tolist()
+        normal, finger = _vec(target.normal), _vec(target.finger)
+    else:
+        px, py, pz = target_position(target)
+        normal = finger = None
     q_in = np.asarray(q, dtype=np.float64)
     if q_in.shape != (arm.n,):
         raise ValueError(f"joint angles must have shape ({arm.n},), got {q_in.shape}")
@@ -97,11 +104,10 @@ def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | n
         raise ValueError(f"frame period dt must be a number, got {dt!r}") from None
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"frame period dt must be finite and > 0 s, got {dt!r}")
-    facts = arm_facts(arm)
+    if facts is None:
+        facts = arm_facts(arm)
     box = feasible_box(ql, facts.limits, facts.max_speed, dt)
-    px, py, pz = tgt.position.tolist()
-    return Frame(tgt, (px, py, pz), _vec(tgt.normal), _vec(tgt.finger), q_in, box.start,
-                 box.lower, box.upper, dt)
+    return Frame((px, py, pz), normal, finger, q_in, box.start, box.lower, box.upper, dt)
 
 
 def clip_step(q: Sequence[float], dq: Sequence[float], lo: Sequence[float],
@@ -125,12 +131,20 @@ def at_rest(frame: Frame, q: Sequence[float]) -> bool:
 def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
            reach_tolerance_m: float, *, chain: Chain | None = None,
            hand: Vec3 | None = None) -> StepResult:
-    """Apply the shared safety clamp to the solver's result and judge reachability.
+    """Make the solver's result admissible; flag a target beyond reach or a stall.
 
-    The target is flagged unreachable when it lies beyond the reach sphere (if the arm has a
-    fixed shoulder), or when the hand, more than ``reach_tolerance_m`` from it, has come to rest
-    (:func:`at_rest`) where no joint can bring it closer (:func:`~hs_robot.controllers.reach.
-    stalled`). A hand still moving toward a target inside the sphere is not judged yet.
+    The result must lie in the frame's feasible box (:func:`hs_robot.safety.feasible_box`, the
+    set :func:`hs_robot.safety.limit_command` projects onto, computed by :func:`begin`). An
+    iterate inside it is exactly what ``limit_command`` would return, so it is returned as it
+    is; one outside (round-off, or a solver's fault; NaN included) goes through
+    ``limit_command``, which clamps it or refuses it. The HAL applies ``limit_command`` to
+    every command it sends in any case.
+
+    ``reachable`` is False here only for a target beyond the reach sphere (if the arm has a
+    fixed shoulder): :class:`~hs_robot.controllers.global_reach.GlobalReach` decides the other
+    cases. ``stalled`` is True when the hand, more than ``reach_tolerance_m`` from the target,
+    has come to rest (:func:`at_rest`) where no joint can bring it closer (:func:`~hs_robot.
+    controllers.reach.stalled`). A hand still moving toward a target is not judged.
 
     Args:
         arm: the arm stepped.
@@ -141,12 +155,14 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
         chain: forward kinematics at ``q`` if the solver has it, else None.
         hand: the hand position at ``q`` if the solver knows it exactly (without a chain).
     """
-    out = limit_command(q, frame.q_in, arm.limits, arm.max_speed, frame.dt).q
+    qo: list[float] = q if isinstance(q, list) else list(q)
+    for x, a, b in zip(qo, frame.lo, frame.hi):
+        if not a <= x <= b:  # False for NaN too
+            qo = limit_command(qo, frame.q_in, arm.limits, arm.max_speed, frame.dt).q.tolist()
+            chain = hand = None  # forward kinematics at the clamped angles
+            break
+    out = np.array(qo)
     out.setflags(write=False)
-    qo: list[float] = out.tolist()
-    if qo != (q if isinstance(q, list) else list(q)):
-        # Only round-off can get here (iterates stay in the box); recompute to stay exact.
-        chain = arm.chain(qo)
     if chain is not None:
         hand = chain.hand
     elif hand is None:
@@ -155,12 +171,12 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
     t = frame.position
     ex, ey, ez = t[0] - hand[0], t[1] - hand[1], t[2] - hand[2]
     err = math.sqrt(ex * ex + ey * ey + ez * ez)
-    reachable = True
-    if err > reach_tolerance_m:
-        if beyond_reach(arm, t):
-            reachable = False
-        elif at_rest(frame, qo):
-            if chain is None:
-                chain = arm.chain(qo)
-            reachable = not stalled(arm, chain, qo, (ex, ey, ez), err)
-    return StepResult(out, reachable, iterations, err)
+    if err <= reach_tolerance_m:
+        return StepResult(out, True, iterations, err)
+    reachable = not beyond_reach(arm, t)
+    stuck = False
+    if at_rest(frame, qo):
+        if chain is None:
+            chain = arm.chain(qo)
+        stuck = stalled(arm, chain, qo, (ex, ey, ez), err)
+    return StepResult(out, reachable, iterations, err, stuck)
