@@ -53,7 +53,7 @@ class CCDConfig(SolverConfig):
     """
 
     sweeps: int = 2
-    oriented_sweeps: int = 2
+    oriented_sweeps: int = 3
     orientation_weight_m: float = 0.1
     predict: bool = True
     predict_gain: float = 0.9

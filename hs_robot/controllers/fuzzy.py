@@ -74,7 +74,7 @@ class FuzzyConfig(SolverConfig):
     input_range_rad: float = 0.12
     speed_scale: float = 1.0
     substeps: int = 2
-    oriented_substeps: int = 2
+    oriented_substeps: int = 3
     feedforward: float = 0.9
     feedforward_curvature: float = 0.7
     orientation_weight_m: float = 0.1
