@@ -345,7 +345,8 @@ def _table3_entry(key: str, run: HandshakeRun | InteractionError) -> dict[str, A
 
 def _side_view_entry(run: HandshakeRun | InteractionError) -> dict[str, Any]:
     """One run's side view (4.1.2): angles and shake ratio measured from the recording the
-    paper's way, beside the plan's."""
+    paper's way, beside the plan's.
+    """
     if isinstance(run, InteractionError):
         return {"outcome": "infeasible", "error": str(run)}
     r = run.report
@@ -482,7 +483,8 @@ def table3_markdown(table3: Mapping[str, Any]) -> str:
 
 def table1_markdown(table1: Mapping[str, Any]) -> str:
     """Our side-view angles and shake ratio (measured the paper's way, design in brackets)
-    beside the paper's Table 1 and its 35 %."""
+    beside the paper's Table 1 and its 35 %.
+    """
     lines = ["| Run | EF [deg] | SF [deg] | SE [deg] | Shake / elbow distance |",
              "|---|---:|---:|---:|---:|"]
     for group, row in table1["paper"].items():

@@ -86,7 +86,8 @@ class Recorder:
     ) -> None:
         """One frame: measured and sent joints [rad], hand targets [m], phase labels, costs
         [µs] (each per arm; None where the frame has none), a source's extra series, and the
-        gripper commands in force and gripper measurements (per arm; an arm missing: NaN)."""
+        gripper commands in force and gripper measurements (per arm; an arm missing: NaN).
+        """
         frames = len(self.t)
         if extras:
             for key, value in extras.items():
@@ -179,7 +180,8 @@ def save_recording(path: str | Path, data: Mapping[str, npt.NDArray[np.generic]]
 
 def load_recording(path: str | Path) -> dict[str, npt.NDArray[np.generic]]:
     """Read a recording; a missing, empty, truncated, damaged or non-``.npz`` file, or one that
-    is not a recording, raises one ConfigError naming it."""
+    is not a recording, raises one ConfigError naming it.
+    """
     src = os.fspath(path)
     if not src:
         raise ConfigError("recording", "<file>", "the file name is empty")

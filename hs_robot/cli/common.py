@@ -149,7 +149,8 @@ def int_arg(text: str, option: str) -> int:
 
 def backend_options(args: argparse.Namespace, keys: Sequence[str]) -> dict[str, Any]:
     """The backend options set by flags (``keys``: their field names), refusing a flag the
-    chosen backend does not take (``--backend: mock: does not take --video``)."""
+    chosen backend does not take (``--backend: mock: does not take --video``).
+    """
     from hs_robot.hal import backend_names, backend_option_names
 
     for k in keys:
@@ -176,7 +177,8 @@ class _Outputs(Protocol):
 
 def tell_outputs(outputs: _Outputs, requested: Mapping[str, str | None]) -> bool:
     """Say which outputs were written (``report: PATH`` on stdout, only for files written) and
-    which were not (one line each on stderr, naming the flag); True if all asked for were."""
+    which were not (one line each on stderr, naming the flag); True if all asked for were.
+    """
     ok = True
     for name, path in requested.items():
         if not path:
@@ -194,7 +196,8 @@ def tell_outputs(outputs: _Outputs, requested: Mapping[str, str | None]) -> bool
 def tell_fault(fault: str | None, safe_stop: SafeStopResult | None) -> bool:
     """Say how a run ended badly, one line on stderr: its fault, and whether the arms are in
     their safe state (claimed only when the safe stop confirmed it, else naming what it could
-    not confirm). True if there was anything to say."""
+    not confirm). True if there was anything to say.
+    """
     unsafe = safe_stop is not None and not safe_stop.confirmed
     if fault is None and not unsafe:
         return False
@@ -212,7 +215,8 @@ def tell_fault(fault: str | None, safe_stop: SafeStopResult | None) -> bool:
 def exit_status(fault: bool, outputs_ok: bool = True) -> int:
     """The exit status at the end of a command that ran: a fault (a Ctrl-C or SIGTERM that
     stopped the run included) is 1; a Ctrl-C or SIGTERM that came after the run completed is
-    130 or 143; an output not written is 1; else 0."""
+    130 or 143; an output not written is 1; else 0.
+    """
     if fault:
         return EXIT_FAULT
     got = signals.received()

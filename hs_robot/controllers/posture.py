@@ -153,7 +153,8 @@ def move_seconds(q_from: Sequence[float], q_to: Sequence[float],
 
 def _wrap(x: float, lo: float, hi: float) -> tuple[float, float]:
     """``x`` + 2 pi k inside [lo, hi] if some k does (violation 0), else the nearest bound and
-    the distance to it [rad]."""
+    the distance to it [rad].
+    """
     if lo <= x <= hi:
         return x, 0.0
     y = x - _TWO_PI * math.floor((x - lo) / _TWO_PI)  # y in [lo, lo + 2 pi)

@@ -84,7 +84,8 @@ class TaskPrioritySolver(IterativeController):
 
     def _aim(self, frame: Frame) -> Vec3:
         """The point the position task aims at [m]: the target, pulled just inside the reach
-        sphere when it lies beyond (``config.reach_margin``)."""
+        sphere when it lies beyond (``config.reach_margin``).
+        """
         return inside_reach(self.arm, frame.position, self.config.reach_margin, self._facts)
 
     @abc.abstractmethod

@@ -194,6 +194,7 @@ class DynamixelBackend(Backend):
 
     @property
     def sdk(self) -> Sdk:
+        """The dynamixel-sdk module in use, imported on first use when none was injected."""
         if self._sdk is None:
             self._sdk = load_sdk()
         return self._sdk
@@ -313,8 +314,11 @@ class DynamixelBackend(Backend):
         self._q = q
 
     def write_grippers(self, commands: Mapping[str, GripCommand]) -> None:
-        """Gripper goals (sent with the next goal write) and, where the grip-force target
-        changed, Goal Current (written now; see the module docstring)."""
+        """Set the gripper goals and, where the grip-force target changed, Goal Current.
+
+        The goals go out with the next goal write; Goal Current is written now (see the module
+        docstring).
+        """
         self._require()
         if self.config.role == "leader":
             raise BackendError(f"dynamixel: {self.config.source} is a leader arm's config: its "
@@ -353,8 +357,10 @@ class DynamixelBackend(Backend):
                                   if sl.chain_index is None))
 
     def read_grippers(self) -> dict[str, GripState]:
-        """Measured gripper angles [rad] and grip forces [N] (None where not measured), from the
-        last cycle's read."""
+        """Measured gripper angles [rad] and grip forces [N] from the last cycle's read.
+
+        A force is None where it is not measured.
+        """
         self._require()
         return {arm: GripState(q, self._gripper_force.get(arm))
                 for arm, q in self._gripper_q.items() if arm in self.arms}
@@ -500,16 +506,21 @@ class DynamixelBackend(Backend):
 
     @property
     def achieved_cycle_hz(self) -> float | None:
-        """Read cycles per second between the first and the last ``read_positions`` of this
-        connection (None before two)."""
+        """Read cycles per second between the first and last ``read_positions`` (None before two).
+
+        Counted over this connection only.
+        """
         span = self._cycle_span
         if not span or span[2] < 2 or span[1] <= span[0]:
             return None
         return (span[2] - 1) / (span[1] - span[0])
 
     def hints(self, stats: Mapping[str, Mapping[str, Any]] | None = None) -> list[str]:
-        """What would make the buses faster: one line per bus whose adapter latency (read from
-        sysfs, else measured) is at least :data:`~hs_robot.dynamixel.latency.HINT_LATENCY_MS`."""
+        """What would make the buses faster, one line per slow bus.
+
+        A bus is slow when its adapter latency (read from sysfs, else measured) is at least
+        :data:`~hs_robot.dynamixel.latency.HINT_LATENCY_MS`.
+        """
         out = []
         hz = self.achieved_cycle_hz
         for name, st in (self.bus_stats() if stats is None else stats).items():
@@ -520,8 +531,11 @@ class DynamixelBackend(Backend):
         return out
 
     def report(self) -> dict[str, Any]:
-        """Extras for the run report: ``{"dynamixel": {"buses", "health", "cycles",
-        "achieved_cycle_hz", "hints"}}``."""
+        """Extras for the run report.
+
+        Returns:
+            ``{"dynamixel": {"buses", "health", "cycles", "achieved_cycle_hz", "hints"}}``.
+        """
         stats = self.bus_stats() if self._workers else self._final_stats
         hz = self.achieved_cycle_hz
         return {"dynamixel": {"config": self.config.source, "cycles": self.cycles,
@@ -530,8 +544,13 @@ class DynamixelBackend(Backend):
                               "hints": self.hints(stats)}}
 
     def check_rate(self, rate_hz: float) -> None:
-        """Refuse a rate whose frames are further apart than half the shortest Bus Watchdog
-        (the servos would stop on their own between frames)."""
+        """Refuse a rate whose frames are further apart than half the shortest Bus Watchdog.
+
+        The servos would otherwise stop on their own between frames.
+
+        Raises:
+            ConfigError: field ``rate_hz``, for a rate below 2000 / (shortest watchdog [ms]).
+        """
         ms = min((s.bus_watchdog_ms for b in self.config.buses
                   for a, s in self.config.servos_on_bus(b) if a in self.arms and s.bus_watchdog),
                  default=0)

@@ -146,6 +146,7 @@ class ServoConfig:
 
     @functools.cached_property
     def ticks_per_rad(self) -> float:
+        """Position ticks per radian of this servo's model."""
         return self.table.position_resolution / (2.0 * math.pi)
 
     @functools.cached_property
@@ -159,10 +160,12 @@ class ServoConfig:
 
     @property
     def bus_watchdog_ms(self) -> int:
+        """The Bus Watchdog setting in milliseconds (0: disabled)."""
         return round(self.bus_watchdog * self.table["bus_watchdog"].si_scale * 1000.0)
 
     @property
     def return_delay_s(self) -> float:
+        """The Return Delay Time setting in seconds."""
         return self.return_delay_time * self.table["return_delay_time"].si_scale
 
     @property
@@ -244,9 +247,15 @@ class ArmServos:
 
     @property
     def ids(self) -> tuple[int, ...]:
+        """The servo IDs of this arm: joint servos, then the gripper."""
         return tuple(s.id for s in self.servos)
 
     def servo(self, joint: str) -> ServoConfig:
+        """The servo that drives ``joint``.
+
+        Raises:
+            UnknownNameError: no servo of this arm drives ``joint``.
+        """
         for s in self.servos:
             if s.joint == joint:
                 return s
@@ -306,14 +315,19 @@ class FirmwareConfig:
 
 
 def check_distinct_ports(buses: Mapping[str, BusConfig], source: str, field: str) -> None:
-    """ConfigError unless every bus has its own port.
+    """Check that every bus has its own port.
 
     Two buses on one adapter would each take the other's replies for their own (a wrong model,
     a missing ID, a different failure every run), so they are refused up front. Ports are
     compared after resolving symbolic links (``/dev/serial/by-id/...``).
 
     Args:
+        buses: the buses by name.
+        source: the config file or other source named in the error.
         field: the error's field, with ``{bus}`` standing for the second bus's name.
+
+    Raises:
+        ConfigError: two buses resolve to the same port.
     """
     seen: dict[str, str] = {}
     for name, b in buses.items():
@@ -355,8 +369,11 @@ def _str_field(data: Mapping[str, Any], defaults: Mapping[str, Any], key: str, s
 
 
 def _max_offset_ticks() -> int:
-    """The widest multi-turn position range of any known model [ticks] (calibration offsets
-    are read before their servo's model is known)."""
+    """The widest multi-turn position range of any known model [ticks].
+
+    Calibration offsets are read before their servo's model is known, so they are checked
+    against this.
+    """
     return max(t.multi_turn_position_limit for t in all_tables().values())
 
 
@@ -689,6 +706,7 @@ def write_calibration(path: str | Path, offsets: Mapping[str, Mapping[str, int]]
         path: usually ``calibration_path(config_path)``.
         offsets: {arm name: {joint name: zero_offset_ticks}}.
         comment: free text for the header (e.g. when and how it was measured).
+
     Returns:
         The path written.
     """

@@ -90,14 +90,19 @@ class Backend(abc.ABC):
         """Send joint targets per arm [rad]; only ever called through :class:`Hal`."""
 
     def write_grippers(self, commands: Mapping[str, GripCommand]) -> None:  # noqa: B027
-        """Send gripper commands per arm (after the HAL's clamp); only ever called through
-        :class:`Hal`, just before :meth:`write_targets` of the same frame (so a backend may
-        send both in one transaction). An arm not named keeps its last gripper command.
-        Default: no gripper, nothing to send."""
+        """Send gripper commands per arm (after the HAL's clamp).
+
+        Only ever called through :class:`Hal`, just before :meth:`write_targets` of the same
+        frame (so a backend may send both in one transaction). An arm not named keeps its last
+        gripper command. Default: no gripper, nothing to send.
+        """
 
     def read_grippers(self) -> dict[str, GripState]:
-        """Measured gripper angle (and force, where known) per arm; called after
-        :meth:`read_positions` of the same frame. Default: no gripper, nothing measured."""
+        """Measured gripper angle (and force, where known) per arm.
+
+        Called after :meth:`read_positions` of the same frame. Default: no gripper, nothing
+        measured.
+        """
         return {}
 
     @abc.abstractmethod
@@ -121,27 +126,36 @@ class Backend(abc.ABC):
         return {}
 
     def on_frame(self, t: float, tags: frozenset[str]) -> None:  # noqa: B027 - optional hook
-        """Called once per frame after ``advance``, with the loop time [s] and tags describing
-        the moment (e.g. :data:`SHAKE_TAG` while both hands grip), so a backend can gather
-        per-phase statistics without knowing the interaction."""
+        """Observe one frame: called after ``advance`` with the loop time [s] and its tags.
+
+        The tags describe the moment (e.g. :data:`SHAKE_TAG` while both hands grip), so a
+        backend can gather per-phase statistics without knowing the interaction.
+        """
 
     def report(self) -> dict[str, Any]:
         """Backend-specific figures merged into the run report at the end (e.g. grip contact)."""
         return {}
 
     def check_rate(self, rate_hz: float) -> None:  # noqa: B027 - optional hook, no-op by default
-        """Refuse (ConfigError, field ``rate_hz``, naming both values) a control rate this
-        device cannot run at, e.g. one slower than its servos' watchdog; called before
-        ``connect``."""
+        """Refuse a control rate this device cannot run at; called before ``connect``.
+
+        Raises:
+            ConfigError: field ``rate_hz``, naming both values, e.g. for a rate slower than the
+                servos' watchdog.
+        """
 
     def output_paths(self) -> dict[str, Path]:
         """The files :meth:`write_outputs` will write, by option name (``video``)."""
         return {}
 
     def write_outputs(self) -> OutputResults:
-        """Write the files this backend makes of a run (e.g. the twin's video), after the run
-        and after the run's own report and recording; each one written or failed, by option
-        name (``video``)."""
+        """Write the files this backend makes of a run (e.g. the twin's video).
+
+        Called after the run and after the run's own report and recording.
+
+        Returns:
+            Each file written or failed, by option name (``video``).
+        """
         return OutputResults()
 
     def __enter__(self) -> Backend:
@@ -234,6 +248,7 @@ class Hal:
 
     @property
     def arms(self) -> dict[str, ArmModel]:
+        """The arm models by name, as the backend holds them."""
         return self.backend.arms
 
     @property
@@ -243,9 +258,11 @@ class Hal:
 
     # --- lifecycle ------------------------------------------------------------------------------
     def connect(self) -> None:
-        """Connect the backend (a Ctrl-C interrupts it); if that fails or is interrupted,
-        safe-stop and release it, each step attempted, and re-raise: some servos may already
-        hold torque."""
+        """Connect the backend; a Ctrl-C interrupts it.
+
+        If that fails or is interrupted, the backend is safe-stopped and released (each step
+        attempted) and the error re-raised: some servos may already hold torque.
+        """
         try:
             with signals.interruptible():
                 self.backend.connect()
@@ -256,8 +273,10 @@ class Hal:
             raise
 
     def disconnect(self) -> None:
-        """Bring the arms to their safe state unless that was done, then release the backend
-        (safe to call twice)."""
+        """Bring the arms to their safe state unless done, then release the backend.
+
+        Safe to call twice.
+        """
         with signals.deferred():
             if self.safe_stop_result is None:
                 self.stop_safely()
@@ -349,8 +368,11 @@ class Hal:
         return q
 
     def read_grippers(self) -> dict[str, GripState]:
-        """Measured grippers per arm (empty where the backend has none); an arm's first
-        reading also seeds the position its first gripper command is speed-limited from."""
+        """Measured grippers per arm (empty where the backend has none).
+
+        An arm's first reading also seeds the position its first gripper command is
+        speed-limited from.
+        """
         states = self.backend.read_grippers()
         prev = self._grip_prev
         for name, st in states.items():
@@ -363,8 +385,9 @@ class Hal:
 
     def send(self, targets: Mapping[str, npt.ArrayLike],
              grips: Mapping[str, GripCommand] | None = None) -> dict[str, FloatArray]:
-        """Limit every arm's command (and gripper command, where given), send them together,
-        and return the joint commands sent (the gripper commands sent: :meth:`last_grip`).
+        """Limit every arm's command (and gripper command, where given) and send them together.
+
+        Returns the joint commands sent; the gripper commands sent are in :meth:`last_grip`.
 
         A gripper with neither a previous command nor a measurement (a backend without
         grippers) takes its first command inside its limits, without the speed limit.

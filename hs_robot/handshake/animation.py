@@ -141,7 +141,8 @@ class PartialAnimation:
 
     def _orientation_floats(self, t: float) -> tuple[Sequence[float], Sequence[float]]:
         """(palm normal, finger direction) at ``t`` as floats (what :meth:`orientation`
-        returns as arrays)."""
+        returns as arrays).
+        """
         f0, f1, n0, n1 = self._vecs
         if self._fixed:
             return n1, f1

@@ -92,7 +92,8 @@ def facing_pair(
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> tuple[Character, Character]:
     """The default scene: ``left`` at -separation/2 facing +x, ``right`` at +separation/2
-    facing -x (both on the x axis, shifted by ``offset``) [m]."""
+    facing -x (both on the x axis, shifted by ``offset``) [m].
+    """
     if not math.isfinite(separation) or separation <= 0:
         raise ValueError(f"separation must be > 0 m, got {separation}")
     ox, oy, oz = offset

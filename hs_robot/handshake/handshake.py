@@ -331,7 +331,8 @@ class HandshakeInteraction(Interaction):
 
     def _shake(self, p: _Participant, t: float) -> PartialAnimation:
         """Follow the one shared shake path, offset by this hand's palm offset, the finger
-        pitching as planned."""
+        pitching as planned.
+        """
         plan = self.arbiter.shared(p.name, SHARED_PLAN)
         assert isinstance(plan, HandshakePlan)
         path = self.arbiter.shared(p.name, SHARED_PATH)

@@ -35,7 +35,8 @@ def quantiles(x: npt.ArrayLike) -> dict[str, float | None]:
 
 def shake_frames(rec: Arrays, left: str, right: str) -> npt.NDArray[np.intp]:
     """Indices of the shake frames (both characters in a shake phase, see
-    :func:`~hs_robot.handshake.phases.shake_mask`)."""
+    :func:`~hs_robot.handshake.phases.shake_mask`).
+    """
     return np.flatnonzero(shake_mask(rec[f"{left}/phase"], rec[f"{right}/phase"]))
 
 
@@ -88,7 +89,8 @@ def side_view_angles_deg(rec: Arrays, left: str, right: str) -> dict[str, float 
 def design_angles_deg(elbows: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]],
                       shake: npt.NDArray[np.float64]) -> dict[str, float]:
     """EF, SF, SE [deg] of the planned shake: the elbow line at the shake's lowest point as
-    planned, and the shake vector (SE is 90 by construction)."""
+    planned, and the shake vector (SE is 90 by construction).
+    """
     return line_angles_deg(elbows[1] - elbows[0], shake)
 
 

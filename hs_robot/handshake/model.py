@@ -125,11 +125,16 @@ def grip_target(arm: ArmModel, contact: npt.ArrayLike) -> HandTarget:
 
 def grip_targets(base: FloatArray, forward: FloatArray, half_thickness: FloatArray,
                  contact: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`grip_target` for B rows: (anchor, normal, finger), each (B, 3).
+    """Hand targets for B rows at once: :func:`grip_target` vectorised.
 
     Args:
-        base: (B, 3) base positions [m]; forward: (B, 3) the arms' facing directions at zero
-            pan; half_thickness: (B,) half palm thicknesses [m]; contact: (B, 3) contacts [m].
+        base: (B, 3) base positions [m].
+        forward: (B, 3) the arms' facing directions at zero pan.
+        half_thickness: (B,) half palm thicknesses [m].
+        contact: (B, 3) contacts [m].
+
+    Returns:
+        (anchor, normal, finger), each (B, 3).
     """
     cx, cy = contact[:, 0], contact[:, 1]
     bx, by = base[:, 0], base[:, 1]
@@ -153,8 +158,14 @@ def grip_targets(base: FloatArray, forward: FloatArray, half_thickness: FloatArr
 
 def shake_vector(elbow_left: npt.ArrayLike, elbow_right: npt.ArrayLike, ratio: float
                  ) -> FloatArray:
-    """(3,) shake vector [m]: ``ratio`` x elbow distance, perpendicular to the elbow line in the
-    vertical plane containing it, pointing up."""
+    """Return the (3,) shake vector [m] for the elbows at ``elbow_left`` and ``elbow_right``.
+
+    Its length is ``ratio`` x the elbow distance; it is perpendicular to the elbow line in the
+    vertical plane containing it and points up.
+
+    Raises:
+        InteractionError: the elbows coincide or the elbow line is vertical.
+    """
     s, valid = _shake_vectors(np.asarray(elbow_left, dtype=np.float64).reshape(1, 3),
                               np.asarray(elbow_right, dtype=np.float64).reshape(1, 3), ratio)
     if not valid[0]:
@@ -168,17 +179,24 @@ def shake_vector(elbow_left: npt.ArrayLike, elbow_right: npt.ArrayLike, ratio: f
 
 
 def pitched_finger(finger: npt.ArrayLike, pitch: float) -> FloatArray:
-    """(3,) the horizontal ``finger`` direction raised by ``pitch`` [rad] in its vertical plane
-    (the palm normal, horizontal and perpendicular to it, is unchanged)."""
+    """Raise the horizontal ``finger`` direction by ``pitch`` [rad] in its vertical plane.
+
+    The palm normal, horizontal and perpendicular to it, is unchanged.
+
+    Returns:
+        The (3,) pitched finger direction.
+    """
     f = np.asarray(finger, dtype=np.float64)
     out: FloatArray = math.cos(pitch) * f + math.sin(pitch) * _Z
     return out
 
 
 def shake_pitch(level: float, pitch: tuple[float, float, float]) -> float:
-    """The finger's elevation [rad] at shake ``level`` (-0.5 lowest, 0 contact, 0.5 highest):
-    the parabola through (-0.5, low), (0, contact) and (0.5, high) of ``pitch`` = (low,
-    contact, high)."""
+    """The finger's elevation [rad] at shake ``level`` (-0.5 lowest, 0 contact, 0.5 highest).
+
+    The parabola through (-0.5, low), (0, contact) and (0.5, high) of ``pitch`` = (low,
+    contact, high).
+    """
     low, mid, high = pitch
     return mid + (high - low) * level + 2.0 * (high + low - 2.0 * mid) * level * level
 
@@ -326,8 +344,11 @@ _UNMOUNTED: dict[tuple[ArmDescription, float], ArmModel] = {}
 
 
 def _planning_model(description: ArmDescription, margin: float) -> ArmModel:
-    """The unmounted, unscaled arm with every joint range narrowed by ``margin`` [rad] at both
-    ends (a range too short for that keeps its middle), its home pose clipped into them."""
+    """The unmounted, unscaled arm with every joint range narrowed by ``margin`` [rad].
+
+    The margin is taken at both ends (a range too short for that keeps its middle), and the home
+    pose is clipped into the narrowed ranges.
+    """
     joints = []
     for j in description.joints:
         lo, hi = j.lower + margin, j.upper - margin
@@ -373,10 +394,10 @@ def _arms(chs: Sequence[Character], models: list[ArmModel], margin: float) -> _A
 
 def _candidates(length: float, preferred: float, step: float, reach_up: float
                 ) -> tuple[FloatArray, FloatArray]:
-    """Candidate (weights, height shifts [m]) for a shoulder line of ``length`` [m], nearest
-    to the preferred point first, at equal distance along the line before up before down.
+    """Candidate (weights, height shifts [m]) for a shoulder line of ``length`` [m].
 
-    A grid of ``step`` [m] along the line and in height near the preferred point (within
+    Nearest to the preferred point first; at equal distance, along the line before up before
+    down. A grid of ``step`` [m] along the line and in height near the preferred point (within
     :data:`_FINE_STEPS` steps) and of :data:`_COARSE_FACTOR` steps beyond, up to ``reach_up``
     [m] up and down: a far move needs less resolution, and the search stays short for the
     pairs that find nothing.
@@ -509,8 +530,11 @@ class _Shake(NamedTuple):
 def _first_feasible(pairs: Sequence[tuple[Character, Character]], sides: tuple[_Arms, _Arms],
                     models: list[ArmModel], idx: npt.NDArray[np.intp], ws: FloatArray,
                     dz: FloatArray, p: HandshakeParams) -> list[tuple[int, HandshakePlan]]:
-    """Judge candidate rows (pair ``idx``, weight ``ws``, height shift ``dz``); the feasible
-    ones as plans, each pair's in its candidate order."""
+    """Judge candidate rows (pair ``idx``, weight ``ws``, height shift ``dz``).
+
+    Returns:
+        The feasible rows as (pair index, plan), each pair's in its candidate order.
+    """
     rows = [arms.take(idx) for arms in sides]
     k = len(idx)
     lift = p.height_offset * 0.5 * (rows[0].scale + rows[1].scale) + dz
@@ -707,10 +731,15 @@ def _fixed_point(arms: _Arms, models: list[ArmModel], anchor: FloatArray, normal
                  finger: FloatArray | None, q0: FloatArray, s: FloatArray,
                  ok: npt.NDArray[np.bool_], p: HandshakeParams, iterations: int | None = None
                  ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-    """Iterate s <- shake of the elbows where both arms reach the lowest point contact - s/2
-    (``finger`` imposed there, or free), from ``q0``, on the rows still ``ok``. ``s`` (m, 3)
-    is updated in place; returns the angles at the lowest point and which rows settled (with
-    a fixed number of ``iterations``: which rows were reached)."""
+    """Iterate s <- shake of the elbows where both arms reach the lowest point contact - s/2.
+
+    ``finger`` is imposed at the lowest point (or left free when None); the iteration starts
+    from ``q0`` and runs on the rows still ``ok``. ``s`` (m, 3) is updated in place.
+
+    Returns:
+        The angles at the lowest point and which rows settled (with a fixed number of
+        ``iterations``: which rows were reached).
+    """
     m = len(s)
     ok = ok.copy()
     settled = np.zeros(m, dtype=bool)
@@ -749,8 +778,7 @@ def _fixed_point(arms: _Arms, models: list[ArmModel], anchor: FloatArray, normal
 
 
 def _contacts(sl: FloatArray, sr: FloatArray, lift: FloatArray, ws: FloatArray) -> FloatArray:
-    """(k, 3) contacts at fractions ``ws`` from the left to the right shoulder, ``lift`` [m]
-    above that line."""
+    """(k, 3) contacts at fractions ``ws`` from the left to the right shoulder, ``lift`` [m] up."""
     out: FloatArray = sl + ws[:, None] * (sr - sl)
     out[:, 2] += lift
     return out
@@ -770,9 +798,15 @@ def _to_world(v: FloatArray, cs: FloatArray) -> FloatArray:
 def _reach(arms: _Arms, models: list[ArmModel],
            grips: tuple[FloatArray, FloatArray | None, FloatArray | None], q0: FloatArray,
            iterations: int) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """IK of one grip target per row on that row's arm: (q (k, n), position residual (k,) [m],
-    direction residual (k,) [unit vectors' difference]). Rows are solved in their arm's base
-    frame, unscaled, grouped by unmounted arm; a direction given as None is left free."""
+    """Solve the IK of one grip target per row on that row's arm.
+
+    Rows are solved in their arm's base frame, unscaled, grouped by unmounted arm; a direction
+    given as None is left free.
+
+    Returns:
+        (q (k, n) [rad], position residual (k,) [m], direction residual (k,) [unit vectors'
+        difference]).
+    """
     anchor, normal, finger = grips
     local = _to_local(anchor - arms.base, arms.cs) / arms.scale[:, None]
     ln = None if normal is None else _to_local(normal, arms.cs)

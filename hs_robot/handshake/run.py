@@ -145,7 +145,8 @@ class HandshakeSettings:
 def planned_duration(timing: HandshakeTiming) -> float:
     """How long an accepted handshake lasts as planned [s]: start delay, invitation, approach,
     grasp, grip, shake, grip, retreat (an approach that arrives late adds up to its arrival
-    timeout)."""
+    timeout).
+    """
     return (timing.start_delay + max(timing.dummy, timing.response_delay) + timing.approach
             + timing.grasp + timing.grip_before + timing.shakes / timing.shake_hz
             + timing.grip_after + timing.retreat)
@@ -198,7 +199,8 @@ class HandshakeRun:
 def check_outputs(report_path: str | Path | None = None, record_path: str | Path | None = None,
                   plot_path: str | Path | None = None) -> None:
     """Refuse output paths that could not be written, or formats not supported (ConfigError
-    naming the argument), before anything runs."""
+    naming the argument), before anything runs.
+    """
     if report_path is not None:
         check_output_path(report_path, SOURCE, "report_path", JSON_SUFFIXES)
     if record_path is not None:

@@ -70,7 +70,8 @@ class Interaction(abc.ABC):
     @property
     def tags(self) -> frozenset[str]:
         """Labels for the current frame (e.g. :data:`~hs_robot.hal.SHAKE_TAG`), for backends'
-        statistics."""
+        statistics.
+        """
         return frozenset()
 
     def phase_labels(self) -> dict[str, str]:
@@ -79,7 +80,8 @@ class Interaction(abc.ABC):
 
     def grips(self) -> Mapping[str, GripCommand] | None:
         """This frame's gripper command per character (after :meth:`update`); None: the
-        interaction leaves the grippers alone."""
+        interaction leaves the grippers alone.
+        """
         return None
 
     def summary(self) -> dict[str, Any]:

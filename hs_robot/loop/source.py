@@ -117,10 +117,12 @@ class CommandSource(abc.ABC):
         self, frame: Frame, sent: Mapping[str, FloatArray], sent_ns: int
     ) -> None:
         """Called after ``frame``'s commands were written: ``sent`` is what actually went out
-        (after the clamp), ``sent_ns`` the ``time.perf_counter_ns()`` it was written at."""
+        (after the clamp), ``sent_ns`` the ``time.perf_counter_ns()`` it was written at.
+        """
 
     def extras(self, frame: Frame) -> Extras | None:
         """Extra series to record for ``frame`` (called after :meth:`sent`, only when the run
         is recorded; None: nothing). Keys must not be the recording's own (``t``,
-        ``<arm>/q_cmd`` ...); a key missing on some frames records NaN (or "") there."""
+        ``<arm>/q_cmd`` ...); a key missing on some frames records NaN (or "") there.
+        """
         return None

@@ -169,7 +169,8 @@ class MujocoBackend(Backend):
 
     def _setup_sag(self) -> None:
         """What measuring the gravity sag needs: each joint's DOF and its servo's position gain,
-        and a scratch state in which gravity alone is evaluated."""
+        and a scratch state in which gravity alone is evaluated.
+        """
         m = self.model
         self._sag_dof = {name: np.array([m.jnt_dofadr[m.joint(f"{name}/{j}").id]
                                          for j in arm.joint_names], dtype=np.intp)
@@ -181,7 +182,8 @@ class MujocoBackend(Backend):
 
     def _measure_sag(self) -> None:
         """Per arm joint, the angle its position servo gives way under gravity at the present
-        pose: gravity torque / position gain (0 where gravity is compensated)."""
+        pose: gravity torque / position gain (0 where gravity is compensated).
+        """
         if self.config.gravcomp:
             return
         m, g = self.model, self._gravity_data

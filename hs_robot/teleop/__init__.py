@@ -1,5 +1,7 @@
-"""Teleoperation: operator sources (leader arm, pose stream, synthetic person) and the pure logic
-that turns their commands into safe follower targets.
+"""Teleoperation: operator sources and the logic that turns their commands into safe targets.
+
+The operator sources are a leader arm, a pose stream and a synthetic person; the logic that makes
+follower targets of their commands is pure.
 
 - :mod:`~hs_robot.teleop.command`: :class:`OperatorCommand`, the :class:`OperatorSource` interface.
 - :mod:`~hs_robot.teleop.address`, :mod:`~hs_robot.teleop.wire`, :mod:`~hs_robot.teleop.keyfile`,

@@ -65,8 +65,9 @@ class FollowerMapping(abc.ABC):
 
     @abc.abstractmethod
     def engage(self, cmd: OperatorCommand, q_meas: FloatArray, t: float) -> None:
-        """Start following ``cmd`` from the follower's measured pose ``q_meas`` [rad] at loop
-        time ``t`` [s] (on the first engage and every re-engage).
+        """Start following ``cmd`` from the measured pose ``q_meas`` [rad] at loop time ``t`` [s].
+
+        Called on the first engage and on every re-engage.
 
         Raises:
             EngageRefusedError: the operator is too far from the follower to engage.
@@ -75,8 +76,15 @@ class FollowerMapping(abc.ABC):
     @abc.abstractmethod
     def step(self, cmd: OperatorCommand, q_meas: FloatArray, q_prev: FloatArray, t: float,
              dt: float) -> FollowStep:
-        """The command for this frame: ``q_meas`` measured, ``q_prev`` the last command sent
-        [rad], ``t`` the loop time and ``dt`` the period [s]."""
+        """The follower's command for this frame.
+
+        Args:
+            cmd: the operator's latest engaged command.
+            q_meas: the follower's measured joints [rad].
+            q_prev: the last command sent [rad].
+            t: the loop time [s].
+            dt: the control period [s].
+        """
 
     def release(self) -> None:  # noqa: B027 - optional hook
         """The operator let go (clutch, stale input): the next frame engages anew."""
@@ -102,6 +110,7 @@ class JointFollower(FollowerMapping):
         self.slews = 0
 
     def engage(self, cmd: OperatorCommand, q_meas: FloatArray, t: float) -> None:
+        """Plan the slew from the measured pose to the operator's joints."""
         q_op = self._operator_q(cmd)
         self.plan = plan_slew(q_meas, q_op, self.arm.max_speed, t, self.config,
                               align=self.align, joint_names=self.arm.joint_names)
@@ -109,6 +118,7 @@ class JointFollower(FollowerMapping):
 
     def step(self, cmd: OperatorCommand, q_meas: FloatArray, q_prev: FloatArray, t: float,
              dt: float) -> FollowStep:
+        """Slew toward the operator's joints while the plan runs, then mirror them."""
         s0 = time.perf_counter_ns()
         q_op = self._operator_q(cmd)
         plan = self.plan
@@ -123,6 +133,7 @@ class JointFollower(FollowerMapping):
         return FollowStep(q, hand, q_op, engaging, False, (time.perf_counter_ns() - s0) / 1e3)
 
     def release(self) -> None:
+        """Drop the slew plan: the next engage plans anew."""
         self.plan = None
 
     def _operator_q(self, cmd: OperatorCommand) -> FloatArray:
@@ -154,12 +165,14 @@ class CartesianFollower(FollowerMapping):
         self.mapping = CartesianMapping(arm, box, scale=scale, rotation=rotation)
 
     def engage(self, cmd: OperatorCommand, q_meas: FloatArray, t: float) -> None:
+        """Drop the mapping's reference (it latches on the next update) and reset the controller."""
         # The mapping latches on its next update: the first target is the follower's own hand.
         self.mapping.release()
         self.controller.reset()
 
     def step(self, cmd: OperatorCommand, q_meas: FloatArray, q_prev: FloatArray, t: float,
              dt: float) -> FollowStep:
+        """Map the command to a hand target in the box and solve the joints toward it."""
         s0 = time.perf_counter_ns()
         cs = self.mapping.update(cmd, q_meas)
         if cs is None:  # the caller engages only engaged commands
@@ -169,6 +182,7 @@ class CartesianFollower(FollowerMapping):
         return FollowStep(q, hand, None, False, cs.clamped, (time.perf_counter_ns() - s0) / 1e3)
 
     def release(self) -> None:
+        """Drop the mapping's reference: the next engaged command latches anew."""
         self.mapping.release()
 
 

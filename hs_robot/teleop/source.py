@@ -80,9 +80,10 @@ def wall_clock(frame: Frame) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class LoopClock:
-    """Loop time as the clock (simulated runs, tests): ``start + frame.t`` on the Unix clock,
-    ``frame.t`` on the monotonic one, so timeouts and patterns follow the frames, not the
-    scheduler.
+    """Loop time as the clock (simulated runs, tests).
+
+    ``start + frame.t`` on the Unix clock and ``frame.t`` on the monotonic one, so timeouts and
+    patterns follow the frames, not the scheduler.
 
     Attributes:
         start: the Unix time of frame 0 [s].
@@ -91,6 +92,7 @@ class LoopClock:
     start: float = 1.7e9
 
     def __call__(self, frame: Frame) -> tuple[float, float]:
+        """The (Unix, monotonic) times [s] of ``frame``."""
         return self.start + frame.t, frame.t
 
 
@@ -237,9 +239,15 @@ class TeleopSource(CommandSource):
     # --- CommandSource ----------------------------------------------------------------------
     @property
     def done(self) -> bool:
+        """Whether the run's duration has passed (never, without one)."""
         return self.frames >= self._max_frames
 
     def step(self, frame: Frame) -> Command | Hold:
+        """Poll the operator and decide this frame: a follower command or a hold.
+
+        Raises:
+            StaleInputError: no fresh operator command for the watchdog's stop time.
+        """
         if self.frames == 0 and self.duration_s is not None:
             self._max_frames = max(1, math.ceil(self.duration_s / frame.dt - 1e-9))
         self._step_ns = time.perf_counter_ns()
@@ -277,6 +285,7 @@ class TeleopSource(CommandSource):
         return out
 
     def sent(self, frame: Frame, sent: Mapping[str, FloatArray], sent_ns: int) -> None:
+        """Note what was sent and the input-to-send latency of this frame."""
         self._last_sent = dict(sent)
         latency = math.nan
         if self._pending_input is not None:
@@ -287,6 +296,7 @@ class TeleopSource(CommandSource):
             self._maybe_progress(frame)
 
     def extras(self, frame: Frame) -> Extras:
+        """This frame's recorded extras (``operator/...`` columns)."""
         return self._frame_extras
 
     # --- the decision -------------------------------------------------------------------------
@@ -406,8 +416,10 @@ class TeleopSource(CommandSource):
 
     # --- figures --------------------------------------------------------------------------------
     def dropped(self) -> dict[str, int]:
-        """Commands dropped, by reason: the listener's (every reason, zero or not) and
-        ``wrong_kind``."""
+        """Commands dropped, by reason.
+
+        The listener's reasons (every one, zero or not) and ``wrong_kind``.
+        """
         out = {r.value: 0 for r in DropReason}
         stats = self.operator.stats()
         for k, v in dict(stats.get("dropped", {})).items():
@@ -416,6 +428,7 @@ class TeleopSource(CommandSource):
         return out
 
     def dropped_total(self) -> int:
+        """Commands dropped for any reason."""
         return sum(self.dropped().values())
 
 

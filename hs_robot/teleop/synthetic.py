@@ -27,8 +27,11 @@ def _check_rate(rate_hz: float | None, source: str) -> None:
 
 
 class _Cadence:
-    """A source's own rate: is a sample due at ``now``? Keeps the cadence; after a gap of a
-    period or more it restarts from now instead of producing the missed samples in a burst."""
+    """A source's own rate: says whether a sample is due at ``now``.
+
+    Keeps the cadence; after a gap of a period or more it restarts from now instead of producing
+    the missed samples in a burst.
+    """
 
     def __init__(self, rate_hz: float | None) -> None:
         self.period = None if rate_hz is None else 1.0 / rate_hz
@@ -73,6 +76,7 @@ class PatternSource(OperatorSource):
         return self._start
 
     def poll(self, now: float) -> OperatorCommand | None:
+        """The pattern's sample at ``now`` when one is due at the source's rate, else None."""
         if self._start is None:
             self._start = now
         if not self._cadence.due(now):
@@ -86,15 +90,19 @@ class PatternSource(OperatorSource):
 
     @property
     def duration_s(self) -> float:
+        """The pattern's length [s]."""
         return self.pattern.duration_s
 
     def stats(self) -> dict[str, Any]:
+        """Commands produced and the pattern's name."""
         return {"produced": self.produced, "pattern": self.pattern.name}
 
 
 class JointMotionSource(OperatorSource):
-    """Joint commands from a :class:`~hs_robot.teleop.motion.JointMotion`, as a leader arm
-    moved that way would give them (through its :class:`~hs_robot.teleop.leader.LeaderMapping`).
+    """Joint commands from a :class:`~hs_robot.teleop.motion.JointMotion`.
+
+    They are what a leader arm moved that way would give (through its
+    :class:`~hs_robot.teleop.leader.LeaderMapping`).
 
     Args:
         motion: the leader's motion.
@@ -119,6 +127,7 @@ class JointMotionSource(OperatorSource):
         self.produced = 0
 
     def poll(self, now: float) -> OperatorCommand | None:
+        """The motion's joints at ``now`` (mapped to the follower) when due, else None."""
         if self._start is None:
             self._start = now
         if not self._cadence.due(now):
@@ -134,7 +143,9 @@ class JointMotionSource(OperatorSource):
 
     @property
     def duration_s(self) -> float:
+        """The motion's length [s]."""
         return self.motion.duration_s
 
     def stats(self) -> dict[str, Any]:
+        """Commands produced and the motion's name."""
         return {"produced": self.produced, "motion": self.motion.name}

@@ -1,5 +1,6 @@
 """The emulator: every configured servo, one pseudo-terminal and thread per bus.
 
+Example:
     with Emulator() as emu:                  # the default two-arm config
         ports = emu.ports                    # {"left": "/dev/pts/3", "right": "/dev/pts/4"}
         ...                                  # dynamixel-sdk opens those paths like a U2D2
@@ -147,8 +148,10 @@ class Emulator:
         return out
 
     def _obstacle(self, arm: str, servo: ServoConfig) -> JawObstacle | None:
-        """The obstacle in ``arm``'s jaw, on its gripper servo's horn (closing lowers the
-        gripper angle: in ticks, the direction -servo.direction)."""
+        """The obstacle in ``arm``'s jaw, on its gripper servo's horn (None without one).
+
+        Closing lowers the gripper angle: in ticks, the direction -servo.direction.
+        """
         rad = self.jaw_obstacles.get(arm)
         if rad is None:
             return None
@@ -237,6 +240,7 @@ class Emulator:
 
     @property
     def running(self) -> bool:
+        """Whether the buses are serving (between :meth:`start` and :meth:`stop`)."""
         return self._started
 
     def elapsed(self) -> float:
@@ -244,6 +248,11 @@ class Emulator:
         return self._clock() - self.t0
 
     def bus(self, name: str) -> EmulatedBus:
+        """The emulated bus called ``name``.
+
+        Raises:
+            UnknownNameError: no bus of that name.
+        """
         try:
             return self._buses[name]
         except KeyError:

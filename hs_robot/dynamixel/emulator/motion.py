@@ -46,8 +46,10 @@ class HandOnArm:
         self._q: list[float] = []
 
     def joints(self, now: float) -> list[float]:
-        """The arm's joints [rad] at ``now`` (the clock of the servos), computed once per
-        instant for all of them."""
+        """The arm's joints [rad] at ``now`` (the servos' clock), computed once per instant.
+
+        One computation serves every servo of the arm at that instant.
+        """
         if now != self._at:
             if self.start is None:
                 self.start = now

@@ -187,6 +187,7 @@ class EmulatorProcesses:
 
     @property
     def running(self) -> bool:
+        """Whether bus processes are running (between :meth:`start` and :meth:`stop`)."""
         return bool(self._children)
 
     def _ask(self) -> dict[str, tuple[BusStats, float]]:

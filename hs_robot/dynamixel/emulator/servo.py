@@ -1,5 +1,7 @@
-"""One emulated servo: its control-table memory, the rules for reading and writing it, and a
-motion model that moves Present Position toward Goal Position.
+"""One emulated servo: control-table memory, its read/write rules and a motion model.
+
+The memory is the servo's control table; the motion model moves Present Position toward Goal
+Position.
 
 The rules are the servo's, not a mock's (ROBOTIS e-Manual, X-series control table and Protocol
 2.0; the rules and their sources are listed in ``docs/reference/dynamixel-control-table.md``):
@@ -327,18 +329,22 @@ class EmulatedServo:
 
     @property
     def id(self) -> int:
+        """The servo's ID (register ID(7)), read without taking the lock."""
         return self.mem[self._a_id]
 
     @property
     def baud_bps(self) -> int:
+        """The bus speed [bit/s] its Baud Rate register selects (0 for an unknown code)."""
         return self.table.baud_rates.get(self.mem[self._a_baud], 0)
 
     @property
     def status_return_level(self) -> int:
+        """Status Return Level: 0 answers only Ping, 1 also reads, 2 every instruction."""
         return self.mem[self._a_srl]
 
     @property
     def return_delay_s(self) -> float:
+        """Return Delay Time [s]: the wait before the servo sends a status packet."""
         return self.mem[self._a_rdt] * self._return_delay_scale_s
 
     def error_byte(self, code: int = 0) -> int:
@@ -353,6 +359,7 @@ class EmulatedServo:
 
     @property
     def supports_fast_read(self) -> bool:
+        """Whether its firmware answers Fast Sync Read and Fast Bulk Read."""
         return self.table.supports_fast_sync_read(self.mem[self._a_fw])
 
     # -- time --------------------------------------------------------------------------------
@@ -369,8 +376,10 @@ class EmulatedServo:
         return self._last_rx + period * self._watchdog_scale_s
 
     def check_watchdog(self, now: float) -> None:
-        """Expire the Bus Watchdog if its deadline passed before ``now`` (motion up to the
-        deadline first: the servo stops where it was then). Cheap: no motion update otherwise.
+        """Expire the Bus Watchdog if its deadline passed before ``now``.
+
+        The motion is advanced up to the deadline first: the servo stops where it was then.
+        Cheap: no motion update otherwise.
         """
         deadline = self._watchdog_deadline()
         if deadline is not None and now > deadline:
@@ -378,8 +387,7 @@ class EmulatedServo:
             self._expire_watchdog()
 
     def hear(self, now: float) -> None:
-        """A valid instruction reached the servo at ``now``: the Bus Watchdog expires if it was
-        due before, else starts over."""
+        """Record a valid instruction at ``now``: an overdue Bus Watchdog expires, else restarts."""
         self.check_watchdog(now)
         self._last_rx = now
 
@@ -426,8 +434,12 @@ class EmulatedServo:
         return pa * self._profile_accel_scale
 
     def _motion(self) -> tuple[float, float, float, float, float]:
-        """(lower, upper position limit [ticks], max speed [ticks/s], max accel [ticks/s^2],
-        moving threshold [ticks/s]), recomputed only after one of their registers changed."""
+        """The motion limits, recomputed only after one of their registers changed.
+
+        Returns:
+            (lower, upper position limit [ticks], max speed [ticks/s], max accel [ticks/s^2],
+            moving threshold [ticks/s]).
+        """
         m = self._limits_cache
         if m is None:
             lo, hi = self._limits()
@@ -503,8 +515,10 @@ class EmulatedServo:
         self._present_stale = True
 
     def _pressing_current(self, error_ticks: float) -> float:
-        """The current [A] while the horn presses on an obstacle (see
-        :func:`~hs_robot.dynamixel.emulator.contact.pressing_current`)."""
+        """The current [A] while the horn presses on an obstacle.
+
+        See :func:`~hs_robot.dynamixel.emulator.contact.pressing_current`.
+        """
         limit = None
         if (self._get("operating_mode") == self.table.operating_modes.get(
                 "current_based_position") and self._current_scale):
@@ -581,9 +595,12 @@ class EmulatedServo:
         return 0, bytes(self.mem[address:end])
 
     def read_slot(self, address: int, length: int, now: float) -> tuple[int, int, bytes] | None:
-        """This servo's slot of a Fast Sync/Bulk Read at ``now``: (error byte, ID, data), data
-        zeroed after an error; None when it takes no part (status return level 0 or firmware
-        without fast reads)."""
+        """This servo's slot of a Fast Sync/Bulk Read at ``now``.
+
+        Returns:
+            (error byte, ID, data), data zeroed after an error; None when it takes no part
+            (status return level 0 or firmware without fast reads).
+        """
         mem = self.mem
         if mem[self._a_srl] < 1 or mem[self._a_fw] < self.table.fast_sync_read_min_firmware:
             return None
@@ -740,9 +757,13 @@ class EmulatedServo:
     # -- writes --------------------------------------------------------------------------------
 
     def write(self, address: int, data: bytes, now: float) -> int:
-        """Write ``data`` at ``address`` at time ``now`` under the servo's rules; returns the
-        error code. The motion model is advanced to ``now`` first (the old goal held until
-        then)."""
+        """Write ``data`` at ``address`` at time ``now`` under the servo's rules.
+
+        The motion model is advanced to ``now`` first (the old goal held until then).
+
+        Returns:
+            The status error code (0 when the write was accepted).
+        """
         self.update(now)
         if self._touches_indirect(address, len(data)):
             return self._write_indirect(address, data, now)
@@ -803,15 +824,20 @@ class EmulatedServo:
         return self.write(address, data, now)
 
     def reboot(self) -> None:
-        """Restart: RAM to defaults, hardware errors cleared, Present Position back within one
-        turn, goal := present."""
+        """Restart the servo: RAM to defaults, hardware errors cleared, goal := present.
+
+        Present Position comes back to within one turn.
+        """
         self._reset_within_turn()
         self._boot_ram()
 
     def clear(self, params: bytes, now: float) -> int:
-        """Clear (0x10): option 0x01 with the fixed bytes 44 58 4C 22 resets Present Position
-        to within one turn; an error code (Result Fail while the horn moves, as the e-Manual
-        says; also for another option or other bytes, which it reserves)."""
+        """Execute Clear (0x10): reset Present Position to within one turn.
+
+        Only option 0x01 with the fixed bytes 44 58 4C 22 does that. Anything else returns an
+        error code: Result Fail while the horn moves, as the e-Manual says, and also for another
+        option or other bytes, which it reserves.
+        """
         if self.mem[self._a_fw] < _CLEAR_MIN_FIRMWARE:
             return ErrorCode.INSTRUCTION
         if len(params) != 1 + len(_CLEAR_FIXED):
@@ -828,8 +854,11 @@ class EmulatedServo:
     # -- mode, offset and turn resets ----------------------------------------------------------
 
     def _reset_within_turn(self) -> None:
-        """Present Position to within one turn: the absolute position in 0..resolution-1 plus
-        the Homing Offset applied (e-Manual, Present Position(132))."""
+        """Bring Present Position to within one turn.
+
+        The result is the absolute position in 0..resolution-1 plus the Homing Offset
+        (e-Manual, Present Position(132)).
+        """
         actual = (self.pos - self._offset_applied) % self._res
         self.pos = actual + self._offset_applied
         self._present_stale = True
@@ -845,10 +874,12 @@ class EmulatedServo:
         self._present_stale = True
 
     def _mode_changed(self) -> None:
-        """What a new Operating Mode resets (e-Manual, Operating Mode(11)): Profile Velocity and
-        Acceleration to 0, Goal PWM and Goal Current to their limits, the gains to their
-        initial values; Present Position to within one turn when the mode is Position Control
-        Mode; and the Homing Offset applies anew."""
+        """Reset what a new Operating Mode resets (e-Manual, Operating Mode(11)).
+
+        Profile Velocity and Acceleration go to 0, Goal PWM and Goal Current to their limits,
+        the gains to their initial values; Present Position to within one turn when the mode is
+        Position Control Mode; and the Homing Offset applies anew.
+        """
         self._put("profile_velocity", 0)
         self._put("profile_acceleration", 0)
         if "goal_pwm" in self._fast:
@@ -916,14 +947,17 @@ class EmulatedServo:
 
     @property
     def torque_enabled(self) -> bool:
+        """Whether Torque Enable is on."""
         return self.register("torque_enable") == 1
 
     @property
     def goal_position(self) -> int:
+        """Goal Position register [ticks]."""
         return self.register("goal_position")
 
     @property
     def present_position(self) -> int:
+        """Present Position register [ticks], the motion model advanced to now."""
         return self.register("present_position")
 
     @property
@@ -938,16 +972,19 @@ class EmulatedServo:
 
     @property
     def is_watchdog_expired(self) -> bool:
+        """Whether the Bus Watchdog has expired (checked at the current time)."""
         with self._lock:
             self.update(self._clock())
             return self.watchdog_expired
 
     @property
     def model_number(self) -> int:
+        """Model Number register (e.g. 1060 for an XL430-W250)."""
         return self.register("model_number")
 
     @property
     def servo_id(self) -> int:
+        """The servo's ID, read under its lock."""
         with self._lock:
             return self.id
 
