@@ -1,5 +1,7 @@
-"""The paper's experiment (section 7): Table 3 for the four controller configurations of Table 2,
-and the adaptation cases of Figs. 10-12 (position, scale, personality) as hand-path plots.
+"""The paper's experiment (section 7): Table 3 and the adaptation cases of Figs. 10-12.
+
+Table 3 is run for the four controller configurations of Table 2; the adaptation cases
+(position, scale, personality) are drawn as hand-path plots.
 
 Everything runs on the mock backend. The library part only: :func:`run_paper_experiment` runs the
 handshakes, writes ``report.md``, ``experiment.json`` and the PNGs into a folder and returns the
@@ -344,8 +346,9 @@ def _table3_entry(key: str, run: HandshakeRun | InteractionError) -> dict[str, A
 
 
 def _side_view_entry(run: HandshakeRun | InteractionError) -> dict[str, Any]:
-    """One run's side view (4.1.2): angles and shake ratio measured from the recording the
-    paper's way, beside the plan's.
+    """One run's side view (4.1.2): angles and shake ratio as measured and as planned.
+
+    The measured figures come from the recording, taken the paper's way.
     """
     if isinstance(run, InteractionError):
         return {"outcome": "infeasible", "error": str(run)}
@@ -482,8 +485,10 @@ def table3_markdown(table3: Mapping[str, Any]) -> str:
 
 
 def table1_markdown(table1: Mapping[str, Any]) -> str:
-    """Our side-view angles and shake ratio (measured the paper's way, design in brackets)
-    beside the paper's Table 1 and its 35 %.
+    """A markdown table of our side-view angles and shake ratio beside the paper's Table 1.
+
+    Ours are measured the paper's way, the design values in brackets; the paper's shake ratio
+    is its 35 %.
     """
     lines = ["| Run | EF [deg] | SF [deg] | SE [deg] | Shake / elbow distance |",
              "|---|---:|---:|---:|---:|"]

@@ -84,9 +84,11 @@ class Recorder:
         grip_cmd: Mapping[str, GripCommand | None] | None = None,
         grip_meas: Mapping[str, GripState] | None = None,
     ) -> None:
-        """One frame: measured and sent joints [rad], hand targets [m], phase labels, costs
-        [µs] (each per arm; None where the frame has none), a source's extra series, and the
-        gripper commands in force and gripper measurements (per arm; an arm missing: NaN).
+        """Append one frame.
+
+        The frame holds measured and sent joints [rad], hand targets [m], phase labels and
+        costs [µs] (each per arm; None where the frame has none), a source's extra series, and
+        the gripper commands in force and gripper measurements (per arm; an arm missing: NaN).
         """
         frames = len(self.t)
         if extras:
@@ -179,8 +181,11 @@ def save_recording(path: str | Path, data: Mapping[str, npt.NDArray[np.generic]]
 
 
 def load_recording(path: str | Path) -> dict[str, npt.NDArray[np.generic]]:
-    """Read a recording; a missing, empty, truncated, damaged or non-``.npz`` file, or one that
-    is not a recording, raises one ConfigError naming it.
+    """Read a recording.
+
+    Raises:
+        ConfigError: naming the file, when it is missing, empty, truncated, damaged, not
+            ``.npz`` or not a recording.
     """
     src = os.fspath(path)
     if not src:
@@ -307,9 +312,10 @@ def recorded_joints(
 
 def recorded_grips(rec: Recording, arms: Mapping[str, ArmModel], source: str = "recording"
                    ) -> dict[str, FloatArray]:
-    """Per arm the (F, 2) recorded gripper commands: angle [rad] and force target [N] (NaN
-    where a frame had none), for the arms whose recording has them. Angles beyond the gripper's
-    limits are allowed here: the safety path clamps them on replay.
+    """Per arm the (F, 2) recorded gripper commands: angle [rad] and force target [N].
+
+    NaN where a frame had none; only for the arms whose recording has them. Angles beyond the
+    gripper's limits are allowed here: the safety path clamps them on replay.
 
     Raises:
         ConfigError: a gripper series of the wrong shape or type, or a force target that no

@@ -171,6 +171,7 @@ class ArmModel:
 
     @property
     def scale(self) -> float:
+        """The factor on every length of the arm (its description's ``scale``)."""
         return self.description.scale
 
     @property
@@ -180,10 +181,12 @@ class ArmModel:
 
     @property
     def base_position(self) -> FloatArray:
+        """World position of the base [m]."""
         return np.array(self._base_pos, dtype=np.float64)
 
     @property
     def yaw(self) -> float:
+        """The base's yaw about +z [rad]."""
         return self.description.mounting.yaw
 
     @property
@@ -361,6 +364,7 @@ class ArmModel:
         return np.clip(np.asarray(q, dtype=np.float64), self.limits[:, 0], self.limits[:, 1])
 
     def within_limits(self, q: npt.ArrayLike, tol: float = 1e-9) -> bool:
+        """Whether every joint of ``q`` [rad] lies within its limits (``tol`` slack)."""
         qa = np.asarray(q, dtype=np.float64)
         return bool(np.all(qa >= self.limits[:, 0] - tol) and np.all(qa <= self.limits[:, 1] + tol))
 

@@ -96,16 +96,19 @@ def measure(
 
     Args:
         names: controllers to run.
-        settle_s, measure_s: tracking settling and measured durations [s].
+        settle_s: tracking time before measuring starts [s].
+        measure_s: measured tracking time [s].
         static_targets: number of random static targets.
         static_s: time allowed per static target [s].
         repeats: timed rounds (timings: median over rounds).
         seed: seed of the static targets.
         params: optional controller parameters per name (defaults otherwise).
         peers: also run mink on the same cases (skipped, saying why, if it is not installed).
+        progress: called with each progress line as a case finishes (None: silent).
 
-    Raises (before anything runs):
-        ConfigError: an unknown controller or an argument outside its range.
+    Raises:
+        ConfigError: before anything runs, for an unknown controller or an argument outside
+            its range.
     """
     from hs_robot.arm import ArmModel
     from hs_robot.controllers import Controller, make_controller

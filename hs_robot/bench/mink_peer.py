@@ -57,7 +57,7 @@ def available() -> bool:
 
 
 def version() -> str:
-    """mink's version string."""
+    """The installed mink's version string."""
     from importlib.metadata import version as dist_version
 
     return dist_version("mink")
@@ -74,7 +74,9 @@ class MinkController(Controller):
 
     def __init__(self, arm: ArmModel, *, direction_cost_m: float = DIRECTION_COST_M,
                  damping: float = 1e-12) -> None:
-        """mink on ``arm``; ``damping`` is solve_ik's Levenberg-Marquardt damping (its default).
+        """Set up mink on ``arm``; ``damping`` is solve_ik's Levenberg-Marquardt damping.
+
+        The default damping is solve_ik's own.
 
         Raises:
             ModuleNotFoundError: mink or its QP solver is not installed (see :func:`available`).

@@ -28,6 +28,7 @@ from hs_robot.cli.common import (
 
 
 def register(sub: Any) -> None:
+    """Add ``hs-robot bench`` and one subcommand per benchmark to ``sub``."""
     p = sub.add_parser("bench", help="run a benchmark and print its figures")
     bsub = p.add_subparsers(dest="bench", metavar="BENCH")
     bsub.required = True

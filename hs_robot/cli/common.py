@@ -1,5 +1,6 @@
-"""Helpers shared by the subcommands: exit codes, parsing values, naming flags in errors, how a
-run's end (outputs, fault, safe stop, signals) is told.
+"""Helpers shared by the subcommands: exit codes, value parsing, flag names, telling a run's end.
+
+A run's end is its outputs, its fault, its safe stop and the signals it received.
 
 The library checks every value where it is owned and names the *field* in its errors (e.g.
 ``rate_hz``, ``dominance.left``, ``report_path``); :data:`FIELD_FLAGS` is the one table that maps
@@ -148,8 +149,15 @@ def int_arg(text: str, option: str) -> int:
 
 
 def backend_options(args: argparse.Namespace, keys: Sequence[str]) -> dict[str, Any]:
-    """The backend options set by flags (``keys``: their field names), refusing a flag the
-    chosen backend does not take (``--backend: mock: does not take --video``).
+    """The backend options set by flags, refusing a flag the chosen backend does not take.
+
+    Args:
+        args: the parsed command line.
+        keys: the options' field names (each an attribute of ``args``).
+
+    Raises:
+        ConfigError: an empty path, or a flag the backend does not take
+            (``--backend: mock: does not take --video``).
     """
     from hs_robot.hal import backend_names, backend_option_names
 
@@ -176,8 +184,10 @@ class _Outputs(Protocol):
 
 
 def tell_outputs(outputs: _Outputs, requested: Mapping[str, str | None]) -> bool:
-    """Say which outputs were written (``report: PATH`` on stdout, only for files written) and
-    which were not (one line each on stderr, naming the flag); True if all asked for were.
+    """Say which outputs were written and which were not; True if all asked for were.
+
+    Written files go to stdout (``report: PATH``); each one not written gets a line on stderr
+    naming its flag.
     """
     ok = True
     for name, path in requested.items():
@@ -194,9 +204,10 @@ def tell_outputs(outputs: _Outputs, requested: Mapping[str, str | None]) -> bool
 
 
 def tell_fault(fault: str | None, safe_stop: SafeStopResult | None) -> bool:
-    """Say how a run ended badly, one line on stderr: its fault, and whether the arms are in
-    their safe state (claimed only when the safe stop confirmed it, else naming what it could
-    not confirm). True if there was anything to say.
+    """Say how a run ended badly in one line on stderr; True if there was anything to say.
+
+    The line names the fault and whether the arms are in their safe state: claimed only when
+    the safe stop confirmed it, else naming what it could not confirm.
     """
     unsafe = safe_stop is not None and not safe_stop.confirmed
     if fault is None and not unsafe:
@@ -213,9 +224,10 @@ def tell_fault(fault: str | None, safe_stop: SafeStopResult | None) -> bool:
 
 
 def exit_status(fault: bool, outputs_ok: bool = True) -> int:
-    """The exit status at the end of a command that ran: a fault (a Ctrl-C or SIGTERM that
-    stopped the run included) is 1; a Ctrl-C or SIGTERM that came after the run completed is
-    130 or 143; an output not written is 1; else 0.
+    """The exit status at the end of a command that ran.
+
+    A fault (a Ctrl-C or SIGTERM that stopped the run included) is 1; a Ctrl-C or SIGTERM that
+    came after the run completed is 130 or 143; an output not written is 1; else 0.
     """
     if fault:
         return EXIT_FAULT

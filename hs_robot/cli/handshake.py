@@ -27,6 +27,7 @@ BACKEND_FLAGS = ("video", "view", "config", "ports_file")
 
 
 def register(sub: Any) -> None:
+    """Add ``hs-robot handshake`` and its flags to ``sub``."""
     p = sub.add_parser(
         "handshake",
         help="run one handshake between two arms (or with a person: --left/--right operator:...)",
@@ -115,6 +116,7 @@ RUN_FIELDS = ("report_path", "record_path", "plot_path", "rate_hz")
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``hs-robot handshake`` (with a person when a side is an operator); the exit status."""
     from hs_robot.cli.handshake_person import person_side, run_person
     from hs_robot.handshake.run import run_handshake
 

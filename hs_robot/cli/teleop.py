@@ -34,6 +34,7 @@ RUN_FIELDS = ("report_path", "record_path", "rate_hz")
 
 
 def register(sub: Any) -> None:
+    """Add ``hs-robot teleop`` and its flags to ``sub``."""
     p = sub.add_parser(
         "teleop",
         help="drive a follower arm from a leader arm or a network pose stream",
@@ -135,6 +136,7 @@ class ProgressLine:
         self.shown = False
 
     def __call__(self, s: TeleopStatus) -> None:
+        """Show one status: rewritten in place on a terminal, else as a new line."""
         lat = "-" if s.latency_p95_ms is None else f"{s.latency_p95_ms:.1f}"
         line = (f"teleop {s.t:7.1f} s  {s.rate_hz:6.1f} Hz  latency p95 {lat} ms  "
                 f"{s.state:<9}  engaged {s.engaged_s:.1f} s  input age {s.input_age_ms:.0f} ms"
@@ -147,12 +149,14 @@ class ProgressLine:
         self.shown = True
 
     def close(self) -> None:
+        """End the in-place line with a newline, if one was shown."""
         if self.tty and self.shown:
             self.stream.write("\n")
             self.stream.flush()
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``hs-robot teleop``; the exit status."""
     from hs_robot.teleop.run import run_teleop
 
     settings = settings_from_args(args)

@@ -215,7 +215,7 @@ def solve_gram(rows: Sequence[Sequence[float]], e: Sequence[float], damping2: fl
 
 # --- conjugate residuals on a symmetric 3x3 system ------------------------------------------------
 def conjugate_residual3(a: Sym3, e: Vec3, steps: int, min_gain2: float = 0.0) -> Vec3:
-    """y approximately solving A y = e, by ``steps`` conjugate-residual steps from y = 0.
+    """Approximately solve A y = e for y by ``steps`` conjugate-residual steps from y = 0.
 
     The conjugate residual method (Stiefel 1955) minimises |e - A y| over the Krylov space of
     (A, e) one dimension per step; for a 3x3 A three steps solve the system (up to round-off).

@@ -152,8 +152,11 @@ def move_seconds(q_from: Sequence[float], q_to: Sequence[float],
 
 
 def _wrap(x: float, lo: float, hi: float) -> tuple[float, float]:
-    """``x`` + 2 pi k inside [lo, hi] if some k does (violation 0), else the nearest bound and
-    the distance to it [rad].
+    """Wrap ``x`` [rad] by a multiple of 2 pi into [lo, hi].
+
+    Returns:
+        (``x`` + 2 pi k, 0) when some k puts it inside, else (the nearest bound, the distance
+        to it) [rad].
     """
     if lo <= x <= hi:
         return x, 0.0

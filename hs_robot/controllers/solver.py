@@ -55,8 +55,10 @@ class IterativeController(Controller):
 
     def __init__(self, arm: ArmModel, warm_start_gain: float = 1.0,
                  warm_start_curvature: float = 0.0) -> None:
-        """A controller for ``arm`` with its warm start (:class:`~hs_robot.controllers.predictor.
-        Predictor` with ``warm_start_gain`` and ``warm_start_curvature``).
+        """Set up a controller for ``arm`` with its warm start.
+
+        The warm start is a :class:`~hs_robot.controllers.predictor.Predictor` with
+        ``warm_start_gain`` and ``warm_start_curvature``.
 
         Subclasses set ``config`` after this; global reach is set up on the first step.
         """

@@ -83,8 +83,10 @@ class TaskPrioritySolver(IterativeController):
         return None
 
     def _aim(self, frame: Frame) -> Vec3:
-        """The point the position task aims at [m]: the target, pulled just inside the reach
-        sphere when it lies beyond (``config.reach_margin``).
+        """The point the position task aims at [m].
+
+        That is the target, pulled just inside the reach sphere when it lies beyond
+        (``config.reach_margin``).
         """
         return inside_reach(self.arm, frame.position, self.config.reach_margin, self._facts)
 
@@ -270,7 +272,8 @@ def clamped_step(cols: list[Vec3], free: list[bool], q: Sequence[float], lo: Seq
         cols: the position Jacobian's columns [m/rad].
         free: the joints that may move (updated).
         q: the iterate [rad], inside the box [lo, hi].
-        lo, hi: the box.
+        lo: the box's lower bounds [rad].
+        hi: the box's upper bounds [rad].
         e: the position error to remove [m].
         solve: (cols, free, error) -> the unconstrained step [rad] (0 on joints not free).
 

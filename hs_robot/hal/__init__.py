@@ -1,5 +1,6 @@
-"""Hardware abstraction layer: the backend interface, typed options, the registry and the Hal,
-the one façade (safe path included) application code drives a backend through.
+"""Hardware abstraction layer: the backend interface, typed options, the registry and the Hal.
+
+:class:`Hal` is the one façade (safe path included) application code drives a backend through.
 """
 
 from hs_robot.hal.base import SHAKE_TAG, Backend, Hal, SafeStopResult, SendStats

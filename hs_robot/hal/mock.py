@@ -100,6 +100,7 @@ class MockBackend(Backend):
         self._fault_at = None if opts.fault_at is None else float(opts.fault_at)
 
     def connect(self) -> None:
+        """Connect with goals at the present pose (bumpless); torque on if so configured."""
         self.connected = True
         self._goal = {k: v.copy() for k, v in self._q.items()}  # bumpless: goal = present
         self._grip_goal = dict(self._grip_q)
@@ -107,16 +108,23 @@ class MockBackend(Backend):
             self.torque = True
 
     def enable_torque(self, on: bool = True) -> None:
+        """Switch the simulated torque on or off."""
         self._require_connected()
         self.torque = on
 
     def read_positions(self) -> dict[str, FloatArray]:
+        """The simulated joint angles [rad]."""
         self._require_connected()
         if self._fault_at is not None and self.time >= self._fault_at:
             raise HardwareFaultError(f"mock: injected fault at t = {self._fault_at:g} s")
         return {k: v.copy() for k, v in self._q.items()}
 
     def write_targets(self, targets: Mapping[str, FloatArray]) -> None:
+        """Set the joint goals that :meth:`advance` moves toward.
+
+        Raises:
+            SafetyError: a non-finite goal or one outside the joint limits.
+        """
         self._require_connected()
         if not self.torque:
             raise TorqueDisabledError("mock: goal written while torque is off")
@@ -131,6 +139,7 @@ class MockBackend(Backend):
             self._goal[name] = goal
 
     def write_grippers(self, commands: Mapping[str, GripCommand]) -> None:
+        """Set the gripper goals; one outside its gripper's range is a SafetyError."""
         self._require_connected()
         if not self.torque:
             raise TorqueDisabledError("mock: gripper goal written while torque is off")
@@ -142,10 +151,12 @@ class MockBackend(Backend):
             self._grip_goal[name] = v
 
     def read_grippers(self) -> dict[str, GripState]:
+        """The simulated gripper angles (no force measured)."""
         self._require_connected()
         return {k: GripState(v) for k, v in self._grip_q.items()}
 
     def advance(self, dt: float) -> None:
+        """Move joints and grippers toward their goals at their speed limits for ``dt`` [s]."""
         self.time += dt
         if not self.torque:
             return
@@ -163,10 +174,12 @@ class MockBackend(Backend):
             present[name] = np.array(moved)  # Python floats: float64
 
     def safe_stop(self) -> None:
+        """Torque off (counted in ``safe_stops``)."""
         self.safe_stops += 1
         self.torque = False
 
     def disconnect(self) -> None:
+        """Torque off and disconnect."""
         self.torque = False
         self.connected = False
 

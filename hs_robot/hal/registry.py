@@ -28,6 +28,7 @@ def register_backend(name: str, target: str) -> None:
 
 
 def backend_names() -> list[str]:
+    """The registered backend names, sorted."""
     return sorted(_BACKENDS)
 
 

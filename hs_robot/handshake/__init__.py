@@ -1,5 +1,7 @@
-"""The handshake: characters, the model (contact point, shake, grip), the arbiter, the phase
-machine, the interaction that ties them together, its metrics, plots and the end-to-end run.
+"""The handshake: characters, model, arbiter, phase machine, interaction, metrics and runs.
+
+The model places the contact point, the shake and the grip; the interaction ties the parts
+together; plots and the end-to-end run complete the package.
 
 ``run_handshake(HandshakeSettings(...))`` runs one on a backend and returns the report and the
 recording; :class:`HandshakeInteraction` is the :class:`~hs_robot.loop.Interaction` itself.

@@ -80,10 +80,12 @@ class ShakePath(MotionPath):
         return a + (b - a) * 0.5 * (1.0 - math.cos(math.pi * (t - t0) / d))
 
     def sample(self, t: float) -> FloatArray:
+        """The (3,) position [m] at ``t``: contact + level x shake vector."""
         out: FloatArray = self.contact + self.level(t) * self.shake
         return out
 
     def sample_xyz(self, t: float) -> tuple[float, float, float]:
+        """:meth:`sample` as a float triple."""
         # The same element-wise arithmetic as sample(), in floats.
         (cx, cy, cz), (sx, sy, sz) = self._contact_shake
         level = self.level(t)
@@ -127,6 +129,7 @@ class PartialAnimation:
 
     @property
     def duration(self) -> float:
+        """The path's duration [s]."""
         return self.path.duration
 
     def finished(self, t: float) -> bool:
@@ -134,15 +137,14 @@ class PartialAnimation:
         return t >= self.path.duration
 
     def orientation(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """(palm normal, finger direction) at ``t``, world unit vectors."""
         if self._fixed:
             return self._n1, self._f1
         n, f = self._orientation_floats(t)
         return np.array(n), np.array(f)
 
     def _orientation_floats(self, t: float) -> tuple[Sequence[float], Sequence[float]]:
-        """(palm normal, finger direction) at ``t`` as floats (what :meth:`orientation`
-        returns as arrays).
-        """
+        """(palm normal, finger direction) at ``t`` as floats; :meth:`orientation` as arrays."""
         f0, f1, n0, n1 = self._vecs
         if self._fixed:
             return n1, f1
@@ -171,6 +173,7 @@ class PartialAnimation:
         return np.array(self._position_xyz(t))
 
     def target(self, t: float) -> HandTarget:
+        """The hand target at ``t``: position on the path, the blended orientation."""
         # From floats: the path, the offset and the blend are float arithmetic, and
         # HandTarget.from_floats applies the constructor's checks without array round trips.
         # A fixed orientation is normalised once; each frame's target shares its directions.
@@ -214,6 +217,7 @@ class PitchedShake(PartialAnimation):
         self._f3 = tuple(f.tolist())
 
     def target(self, t: float) -> HandTarget:
+        """The hand target at ``t``, the finger pitched for the path's level."""
         level = self._shake_path.level(t)
         pitch = self._mid + (self._a + self._b * level) * level
         c, s = math.cos(pitch), math.sin(pitch)

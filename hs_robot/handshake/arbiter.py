@@ -16,6 +16,7 @@ from typing import Any
 
 
 class InvitationState(enum.Enum):
+    """Where an invitation stands: pending, accepted or refused."""
     PENDING = "pending"
     ACCEPTED = "accepted"
     REFUSED = "refused"
@@ -34,6 +35,7 @@ class Invitation:
 
     @property
     def members(self) -> tuple[str, str]:
+        """(initiator, invitee)."""
         return (self.initiator, self.invitee)
 
 
@@ -79,6 +81,7 @@ class Arbiter:
         return inv
 
     def pending_for(self, invitee: str) -> Invitation | None:
+        """The invitation waiting for ``invitee``'s answer, if any."""
         return self._pending.get(invitee)
 
     def answer(self, invitee: str, accept: bool, t: float) -> Invitation:
@@ -120,6 +123,7 @@ class Arbiter:
         self._published[name] = data
 
     def partner(self, name: str) -> str | None:
+        """The other member of ``name``'s session (None outside one)."""
         session = self._sessions.get(name)
         if session is None:
             return None
@@ -137,6 +141,7 @@ class Arbiter:
         self._session(name).shared[key] = value
 
     def shared(self, name: str, key: str) -> Any | None:
+        """The value stored under ``key`` in ``name``'s session (None if none)."""
         session = self._sessions.get(name)
         return None if session is None else session.shared.get(key)
 

@@ -53,6 +53,7 @@ class Character:
 
     @property
     def dominance(self) -> float:
+        """The character's dominance trait in [0, 1]."""
         return float(self.traits["dominance"])
 
     @property
@@ -62,6 +63,7 @@ class Character:
 
     @property
     def scale(self) -> float:
+        """The factor on every length of the character's arm."""
         return self.arm.scale
 
     @classmethod
@@ -91,8 +93,10 @@ def facing_pair(
     description: ArmDescription | None = None,
     offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> tuple[Character, Character]:
-    """The default scene: ``left`` at -separation/2 facing +x, ``right`` at +separation/2
-    facing -x (both on the x axis, shifted by ``offset``) [m].
+    """The default scene: two characters facing each other across ``separation`` [m].
+
+    ``left`` stands at -separation/2 facing +x, ``right`` at +separation/2 facing -x, both on
+    the x axis, shifted by ``offset`` [m].
     """
     if not math.isfinite(separation) or separation <= 0:
         raise ValueError(f"separation must be > 0 m, got {separation}")

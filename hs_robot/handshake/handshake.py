@@ -189,6 +189,7 @@ class HandshakeInteraction(Interaction):
 
     # --- Interaction ----------------------------------------------------------------------------
     def update(self, t: float, q: Mapping[str, FloatArray]) -> dict[str, HandTarget]:
+        """Sense, publish and advance each character's phase; return the hand targets."""
         ps = self._p
         for name, p in ps.items():  # pass 1: sense and publish
             p.pose = PoseView(p.character.arm, q[name])
@@ -206,26 +207,32 @@ class HandshakeInteraction(Interaction):
         return targets
 
     def grips(self) -> dict[str, GripCommand]:
+        """Each character's gripper command at the last update's time."""
         return {name: p.grip.command(self._t) for name, p in self._p.items()}
 
     @property
     def done(self) -> bool:
+        """True once both characters have finished."""
         return all(p.finished for p in self._p.values())
 
     @property
     def tags(self) -> frozenset[str]:
+        """The shake tag while both characters shake, else none."""
         if all(p.fsm.state in _SHAKE for p in self._p.values()):
             return _SHAKE_TAGS
         return _NO_TAGS
 
     def phase_labels(self) -> dict[str, str]:
+        """Each character's current phase (``N1`` ... ``R2``)."""
         # _value_ (the member's value, as Enum documents it) skips the property machinery.
         return {name: p.fsm.state._value_ for name, p in self._p.items()}
 
     def phase_history(self) -> dict[str, list[tuple[str, float]]]:
+        """Each character's phases in order, as (phase, start time [s])."""
         return {name: [(ph.value, t) for ph, t in p.fsm.history] for name, p in self._p.items()}
 
     def summary(self) -> dict[str, Any]:
+        """The outcome, contact point, elbow and shake distances and design angles."""
         return {
             "outcome": self.outcome,
             "contact_point_m": None if self.plan is None else self.plan.contact.tolist(),
@@ -330,8 +337,9 @@ class HandshakeInteraction(Interaction):
                                 (tgt.normal, tgt.finger), label="approach")
 
     def _shake(self, p: _Participant, t: float) -> PartialAnimation:
-        """Follow the one shared shake path, offset by this hand's palm offset, the finger
-        pitching as planned.
+        """Follow the one shared shake path, offset by this hand's palm offset.
+
+        The finger pitches as planned.
         """
         plan = self.arbiter.shared(p.name, SHARED_PLAN)
         assert isinstance(plan, HandshakePlan)

@@ -1,6 +1,7 @@
-"""Measures of a recorded handshake: shake errors like the paper's Table 3 and the side-view
-angles EF, SF and SE of section 4.1.2. Inputs are the recording's arrays (SI); outputs in mm and
-degrees.
+"""Measures of a recorded handshake: the paper's Table 3 shake errors and side-view angles.
+
+The side-view angles are EF, SF and SE of section 4.1.2. Inputs are the recording's arrays (SI);
+outputs in mm and degrees.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ Arrays = Mapping[str, npt.NDArray[Any]]
 
 
 def stats(x: npt.ArrayLike) -> dict[str, float | None]:
-    """mean / std / max of a series (None for an empty one)."""
+    """Mean, standard deviation and maximum of a series (None for an empty one)."""
     a = np.asarray(x, dtype=np.float64)
     if a.size == 0:
         return {"mean": None, "std": None, "max": None}
@@ -26,7 +27,7 @@ def stats(x: npt.ArrayLike) -> dict[str, float | None]:
 
 
 def quantiles(x: npt.ArrayLike) -> dict[str, float | None]:
-    """median / p99 of a series (None for an empty one)."""
+    """Median and 99th percentile of a series (None for an empty one)."""
     a = np.asarray(x, dtype=np.float64)
     if a.size == 0:
         return {"median": None, "p99": None}
@@ -34,8 +35,9 @@ def quantiles(x: npt.ArrayLike) -> dict[str, float | None]:
 
 
 def shake_frames(rec: Arrays, left: str, right: str) -> npt.NDArray[np.intp]:
-    """Indices of the shake frames (both characters in a shake phase, see
-    :func:`~hs_robot.handshake.phases.shake_mask`).
+    """Indices of the shake frames: both characters in a shake phase.
+
+    See :func:`~hs_robot.handshake.phases.shake_mask`.
     """
     return np.flatnonzero(shake_mask(rec[f"{left}/phase"], rec[f"{right}/phase"]))
 
@@ -60,9 +62,9 @@ def shake_errors_mm(rec: Arrays, left: str, right: str) -> dict[str, dict[str, f
 
 
 def side_view_angles_deg(rec: Arrays, left: str, right: str) -> dict[str, float | None]:
-    """The paper's side view (4.1.2) of the recorded shake: EF, SF, SE [deg], the shake distance
-    and the elbow distance [mm] and their ratio.
+    """The paper's side view (4.1.2) of the recorded shake.
 
+    It gives EF, SF, SE [deg], the shake distance and the elbow distance [mm] and their ratio.
     The frames of the lowest and the highest grip position during the shake (the grip midpoint
     of the two hands) make the quadrilateral; the elbow line joins the two elbows at the lowest
     frame (the paper takes the lowest point where the elbows move), the shake line joins the
@@ -88,16 +90,20 @@ def side_view_angles_deg(rec: Arrays, left: str, right: str) -> dict[str, float 
 
 def design_angles_deg(elbows: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]],
                       shake: npt.NDArray[np.float64]) -> dict[str, float]:
-    """EF, SF, SE [deg] of the planned shake: the elbow line at the shake's lowest point as
-    planned, and the shake vector (SE is 90 by construction).
+    """EF, SF, SE [deg] of the planned shake.
+
+    The lines are the elbow line at the shake's lowest point as planned and the shake vector (SE
+    is 90 by construction).
     """
     return line_angles_deg(elbows[1] - elbows[0], shake)
 
 
 def line_angles_deg(elbow: npt.NDArray[np.float64], shake: npt.NDArray[np.float64]
                     ) -> dict[str, float]:
-    """EF, SF, SE [deg] of an elbow line (left to right elbow) and a shake line (lowest to
-    highest grip), as the paper's side view shows them.
+    """EF, SF, SE [deg] of an elbow line and a shake line, as the paper's side view shows them.
+
+    The elbow line runs from the left to the right elbow, the shake line from the lowest to the
+    highest grip.
 
     The view looks across the vertical plane of the elbow line, the left elbow on the left:
     EF is the elbow line's elevation (positive when the right elbow is higher), SF the shake

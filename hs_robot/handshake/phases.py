@@ -17,6 +17,10 @@ import numpy.typing as npt
 
 
 class Phase(enum.Enum):
+    """A handshake phase (Fig. 6); the value is its label in recordings.
+
+    N1/N2 neutral (initiator/other), D dummy, A1/A2 approach, S1/S2 shake, R1/R2 retreat.
+    """
     N1 = "N1"
     N2 = "N2"
     D = "D"
@@ -82,6 +86,11 @@ class PhaseMachine:
             self.history.append((self.state, 0.0))
 
     def go(self, to: Phase, t: float) -> None:
+        """Enter phase ``to`` at time ``t`` [s].
+
+        Raises:
+            ValueError: :data:`TRANSITIONS` does not allow the step.
+        """
         if to not in TRANSITIONS[self.state]:
             raise ValueError(f"illegal phase transition {self.state.value} -> {to.value}")
         self.state = to
@@ -89,4 +98,5 @@ class PhaseMachine:
 
     @property
     def t_entered(self) -> float:
+        """When the current phase started [s]."""
         return self.history[-1][1]

@@ -120,6 +120,7 @@ class HandshakeSettings:
         make_options(self.backend, **dict(self.backend_options))  # also: an unknown backend
 
     def characters(self) -> tuple[Character, Character]:
+        """The (left, right) characters these settings describe."""
         if self.mountings is None:
             left, right = facing_pair(self.separation, scales=self.scale,
                                       dominance=self.dominance, description=self.arm)
@@ -143,9 +144,10 @@ class HandshakeSettings:
 
 
 def planned_duration(timing: HandshakeTiming) -> float:
-    """How long an accepted handshake lasts as planned [s]: start delay, invitation, approach,
-    grasp, grip, shake, grip, retreat (an approach that arrives late adds up to its arrival
-    timeout).
+    """How long an accepted handshake lasts as planned [s].
+
+    The sum of start delay, invitation, approach, grasp, grip, shake, grip and retreat; an
+    approach that arrives late adds up to its arrival timeout.
     """
     return (timing.start_delay + max(timing.dummy, timing.response_delay) + timing.approach
             + timing.grasp + timing.grip_before + timing.shakes / timing.shake_hz
@@ -193,13 +195,16 @@ class HandshakeRun:
 
     @property
     def outcome(self) -> str:
+        """The handshake's outcome, as in the report."""
         return str(self.report["outcome"])
 
 
 def check_outputs(report_path: str | Path | None = None, record_path: str | Path | None = None,
                   plot_path: str | Path | None = None) -> None:
-    """Refuse output paths that could not be written, or formats not supported (ConfigError
-    naming the argument), before anything runs.
+    """Refuse output paths that could not be written, or formats not supported, before a run.
+
+    Raises:
+        ConfigError: naming the argument (``report_path``, ``record_path`` or ``plot_path``).
     """
     if report_path is not None:
         check_output_path(report_path, SOURCE, "report_path", JSON_SUFFIXES)

@@ -38,10 +38,12 @@ class PoseView:
 
     @cached_property
     def hand(self) -> FloatArray:
+        """The hand position (3,) [m], world frame."""
         return np.array(self._chain.hand, dtype=np.float64)
 
     @cached_property
     def elbow(self) -> FloatArray:
+        """The elbow joint's position (3,) [m], world frame."""
         i = self.arm.joint_names.index(self.arm.description.elbow_joint)
         return np.array(self._chain.positions[i], dtype=np.float64)
 
@@ -69,8 +71,9 @@ class Interaction(abc.ABC):
 
     @property
     def tags(self) -> frozenset[str]:
-        """Labels for the current frame (e.g. :data:`~hs_robot.hal.SHAKE_TAG`), for backends'
-        statistics.
+        """Labels for the current frame (e.g. :data:`~hs_robot.hal.SHAKE_TAG`).
+
+        Backends gather their per-phase statistics by them.
         """
         return frozenset()
 
@@ -79,8 +82,9 @@ class Interaction(abc.ABC):
         return {n: "" for n in self.names}
 
     def grips(self) -> Mapping[str, GripCommand] | None:
-        """This frame's gripper command per character (after :meth:`update`); None: the
-        interaction leaves the grippers alone.
+        """This frame's gripper command per character (after :meth:`update`).
+
+        None: the interaction leaves the grippers alone.
         """
         return None
 
@@ -109,13 +113,16 @@ class InteractionSource(CommandSource):
         self.controllers = dict(controllers)
 
     def start_pose(self, arms: Mapping[str, ArmModel]) -> dict[str, FloatArray]:
+        """Each arm's home pose."""
         return {name: arm.home for name, arm in arms.items()}
 
     @property
     def done(self) -> bool:
+        """True once the interaction is done."""
         return self.interaction.done
 
     def step(self, frame: Frame) -> Command:
+        """Hand targets from the interaction, then each character's joints from its controller."""
         q = frame.q
         dt = frame.dt
         inter = self.interaction

@@ -78,8 +78,9 @@ class Command(NamedTuple):
 
 
 class Hold(NamedTuple):
-    """A held frame (the runner sends the last command again), and what the recording keeps
-    about it; ``step`` returning None is ``Hold()``.
+    """A held frame (the runner sends the last command again) and what the recording keeps of it.
+
+    ``step`` returning None is ``Hold()``.
 
     Attributes:
         targets: hand targets per arm (3,) [m] (recorded; None: not applicable).
@@ -116,13 +117,19 @@ class CommandSource(abc.ABC):
     def sent(  # noqa: B027 - optional hook, no-op by default
         self, frame: Frame, sent: Mapping[str, FloatArray], sent_ns: int
     ) -> None:
-        """Called after ``frame``'s commands were written: ``sent`` is what actually went out
-        (after the clamp), ``sent_ns`` the ``time.perf_counter_ns()`` it was written at.
+        """Observe what was written for ``frame``; called right after the write.
+
+        Args:
+            frame: the frame the commands were for.
+            sent: what actually went out, per arm (after the clamp) [rad].
+            sent_ns: the ``time.perf_counter_ns()`` it was written at.
         """
 
     def extras(self, frame: Frame) -> Extras | None:
-        """Extra series to record for ``frame`` (called after :meth:`sent`, only when the run
-        is recorded; None: nothing). Keys must not be the recording's own (``t``,
-        ``<arm>/q_cmd`` ...); a key missing on some frames records NaN (or "") there.
+        """Extra series to record for ``frame`` (None: nothing).
+
+        Called after :meth:`sent`, only when the run is recorded. Keys must not be the
+        recording's own (``t``, ``<arm>/q_cmd`` ...); a key missing on some frames records NaN
+        (or "") there.
         """
         return None

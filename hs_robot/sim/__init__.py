@@ -1,5 +1,7 @@
-"""The MuJoCo twin: a two-arm scene generated from the arm descriptions, servo-like actuators,
-the ``mujoco`` backend, offscreen video and stills, and the live viewer.
+"""The MuJoCo twin: generated two-arm scene, servo-like actuators, backend, video and viewer.
+
+The scene is generated from the arm descriptions; the ``mujoco`` backend drives it, and it renders
+offscreen video and stills or shows in the live viewer.
 
 Importing this package first chooses MuJoCo's OpenGL platform (:mod:`hs_robot.sim.gl`), because
 MuJoCo reads ``MUJOCO_GL`` once, when it is imported; every submodule imports ``mujoco`` only

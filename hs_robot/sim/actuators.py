@@ -139,6 +139,7 @@ class TwinConfig:
     jaw: PalmContact
 
     def servo_for(self, joint: str) -> ServoSpec:
+        """The servo model that drives ``joint``."""
         return self.servos[self.joint_servos[joint]]
 
     @classmethod

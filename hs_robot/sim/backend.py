@@ -168,8 +168,10 @@ class MujocoBackend(Backend):
         return out
 
     def _setup_sag(self) -> None:
-        """What measuring the gravity sag needs: each joint's DOF and its servo's position gain,
-        and a scratch state in which gravity alone is evaluated.
+        """Prepare what measuring the gravity sag needs.
+
+        That is each joint's DOF and its servo's position gain, and a scratch state in which
+        gravity alone is evaluated.
         """
         m = self.model
         self._sag_dof = {name: np.array([m.jnt_dofadr[m.joint(f"{name}/{j}").id]
@@ -181,8 +183,9 @@ class MujocoBackend(Backend):
         self._gravity_force = np.zeros(m.nv)
 
     def _measure_sag(self) -> None:
-        """Per arm joint, the angle its position servo gives way under gravity at the present
-        pose: gravity torque / position gain (0 where gravity is compensated).
+        """Measure, per arm joint, the angle its position servo gives way under gravity.
+
+        At the present pose: gravity torque / position gain (0 where gravity is compensated).
         """
         if self.config.gravcomp:
             return
@@ -252,6 +255,7 @@ class MujocoBackend(Backend):
         self._wall_start = time.perf_counter()
 
     def read_positions(self) -> dict[str, FloatArray]:
+        """The simulated joint angles [rad] (``qpos``)."""
         self._require_connected()
         t0 = time.perf_counter()
         q = self.data.qpos
@@ -260,6 +264,7 @@ class MujocoBackend(Backend):
         return out
 
     def write_targets(self, targets: Mapping[str, FloatArray]) -> None:
+        """Set the position actuators' goals; a bad or out-of-limit goal is a SafetyError."""
         self._require_connected()
         if self.holding:
             raise TorqueDisabledError("mujoco: safe-stopped (holding); no further goals accepted")
