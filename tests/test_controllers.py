@@ -310,6 +310,22 @@ def test_bad_parameter_names_field(name: str, field: str, value: object) -> None
         make_controller(name, ARM, **{field: value})
 
 
+@pytest.mark.parametrize(("name", "field", "value", "message"), [
+    ("jt", "iterations", 0, r"JTConfig: iterations: must be in \[1, 1000\], got 0"),
+    ("dls", "iterations", 2.0, r"DLSConfig: iterations: must be an integer in \[1, 1000\]"),
+    ("jt", "conjugate_steps", 101, r"JTConfig: conjugate_steps: must be in \[1, 100\], got 101"),
+    ("ccd", "sweeps", 1.5, r"CCDConfig: sweeps: must be an integer in \[1, 1000\], got 1.5"),
+    ("ccd", "oriented_sweeps", 1001, r"oriented_sweeps: must be in \[1, 1000\], got 1001"),
+    ("fuzzy", "substeps", True, r"FuzzyConfig: substeps: must be an integer in \[1, 1000\]"),
+    ("fuzzy", "oriented_substeps", 0, r"oriented_substeps: must be in \[1, 1000\], got 0"),
+])
+def test_bad_integer_parameter_names_config_field_and_range(
+        name: str, field: str, value: object, message: str) -> None:
+    """An integer parameter out of range or not an integer names its config, field and range."""
+    with pytest.raises(ConfigError, match=message):
+        make_controller(name, ARM, **{field: value})
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_unknown_parameter_rejected(name: str) -> None:
     """A parameter the controller does not have is rejected, listing the valid ones."""

@@ -22,9 +22,9 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm import ArmModel
-from hs_robot.config import check_float
+from hs_robot.config import check_float, check_int
 from hs_robot.controllers.arm_facts import arm_facts, joint_order
-from hs_robot.controllers.config import SolverConfig, build_config, check_bool, check_int
+from hs_robot.controllers.config import SolverConfig, build_config, check_bool
 from hs_robot.controllers.floatmath import Vec3
 from hs_robot.controllers.frame import Frame
 from hs_robot.controllers.solver import Iterate, IterativeController
@@ -63,8 +63,8 @@ class CCDConfig(SolverConfig):
         """Validate the fields; ConfigError names the field and its valid range."""
         super().__post_init__()
         src = "CCDConfig"
-        check_int(self.sweeps, src, "sweeps", 1, 1000)
-        check_int(self.oriented_sweeps, src, "oriented_sweeps", 1, 1000)
+        check_int(self.sweeps, src, "sweeps", lo=1, hi=1000)
+        check_int(self.oriented_sweeps, src, "oriented_sweeps", lo=1, hi=1000)
         check_float(self.orientation_weight_m, src, "orientation_weight_m", lo=0.0, hi=10.0)
         check_bool(self.predict, src, "predict")
         check_float(self.predict_gain, src, "predict_gain", lo=0.0, hi=1.0)

@@ -11,17 +11,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, TypeVar
 
-from hs_robot.config import check_float
+from hs_robot.config import check_float, check_int
 from hs_robot.errors import ConfigError
-
-
-def check_int(value: object, source: str, field: str, lo: int, hi: int) -> int:
-    """An integer in [lo, hi], or ConfigError naming the field and range."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(source, field, f"must be an integer in [{lo}, {hi}], got {value!r}")
-    if not lo <= value <= hi:
-        raise ConfigError(source, field, f"must be in [{lo}, {hi}], got {value}")
-    return value
 
 
 def check_bool(value: object, source: str, field: str) -> bool:
@@ -89,7 +80,7 @@ class JacobianSolverConfig(SolverConfig):
         """Validate the fields; ConfigError names the field and its valid range."""
         super().__post_init__()
         src = type(self).__name__
-        check_int(self.iterations, src, "iterations", 1, 1000)
+        check_int(self.iterations, src, "iterations", lo=1, hi=1000)
         check_float(self.error_clamp_reach, src, "error_clamp_reach", lo=0.0, hi=10.0,
                     lo_open=True)
         check_float(self.orientation_clamp, src, "orientation_clamp", lo=0.0, hi=2.0,

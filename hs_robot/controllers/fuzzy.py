@@ -37,9 +37,9 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm import ArmModel
-from hs_robot.config import check_float
+from hs_robot.config import check_float, check_int
 from hs_robot.controllers.arm_facts import arm_facts, joint_order
-from hs_robot.controllers.config import SolverConfig, build_config, check_int
+from hs_robot.controllers.config import SolverConfig, build_config
 from hs_robot.controllers.frame import Frame
 from hs_robot.controllers.fuzzy_logic import FuzzySets, SpeedCurve
 from hs_robot.controllers.solver import Iterate, IterativeController
@@ -87,8 +87,8 @@ class FuzzyConfig(SolverConfig):
             raise ConfigError(src, "sets", f"must be a FuzzySets, got {self.sets!r}")
         check_float(self.input_range_rad, src, "input_range_rad", lo=0.0, hi=3.2, lo_open=True)
         check_float(self.speed_scale, src, "speed_scale", lo=0.0, hi=1.0, lo_open=True)
-        check_int(self.substeps, src, "substeps", 1, 1000)
-        check_int(self.oriented_substeps, src, "oriented_substeps", 1, 1000)
+        check_int(self.substeps, src, "substeps", lo=1, hi=1000)
+        check_int(self.oriented_substeps, src, "oriented_substeps", lo=1, hi=1000)
         check_float(self.feedforward, src, "feedforward", lo=0.0, hi=1.0)
         check_float(self.feedforward_curvature, src, "feedforward_curvature", lo=0.0, hi=1.0)
         check_float(self.orientation_weight_m, src, "orientation_weight_m", lo=0.0, hi=10.0)

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from hs_robot.arm import ArmModel
-from hs_robot.config import check_float
-from hs_robot.controllers.config import JacobianSolverConfig, build_config, check_int
+from hs_robot.config import check_float, check_int
+from hs_robot.controllers.config import JacobianSolverConfig, build_config
 from hs_robot.controllers.floatmath import Vec3, conjugate_residual3
 from hs_robot.controllers.task_priority import (
     FLOAT_SIGMA_REACH,
@@ -61,7 +61,7 @@ class JTConfig(JacobianSolverConfig):
         """Validate the fields; ConfigError names the field and its valid range."""
         super().__post_init__()
         src = "JTConfig"
-        check_int(self.conjugate_steps, src, "conjugate_steps", 1, 100)
+        check_int(self.conjugate_steps, src, "conjugate_steps", lo=1, hi=100)
         check_float(self.min_gain_reach, src, "min_gain_reach", lo=0.0, hi=1.0)
         check_float(self.damping_reach, src, "damping_reach", lo=0.0, hi=1.0)
 
