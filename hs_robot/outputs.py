@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import json
 import logging
+import math
+import numbers
 import os
 import platform
 import stat
@@ -165,6 +167,22 @@ def write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     data = text.encode("utf-8")
     return atomic_write(path, lambda fh: fh.write(data))
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with every non-finite float (NaN, inf; numpy's too) replaced by None.
+
+    JSON has no NaN or infinity; a report says "not measured" as null. Dicts, lists and tuples
+    are copied recursively (tuples become lists); other values pass through.
+    """
+    if isinstance(obj, numbers.Real) and not isinstance(obj, numbers.Integral):
+        f = float(obj)  # float, numpy's floats
+        return f if math.isfinite(f) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
 
 
 def write_json(path: str | Path, data: Mapping[str, Any]) -> Path:

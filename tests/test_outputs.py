@@ -46,3 +46,15 @@ def test_machine_info_names_cpu_cores_and_versions() -> None:
     assert {"cpu", "cores", "python", "implementation", "numpy", "platform"} <= set(m)
     assert isinstance(m["cores"], int) and m["cores"] >= 1
     json.dumps(m)
+
+
+def test_json_safe_replaces_every_non_finite_float_by_none() -> None:
+    """NaN and infinities (Python's and numpy's) become None at any depth; other values stay."""
+    import numpy as np
+
+    from hs_robot.outputs import json_safe
+
+    data = {"a": float("nan"), "b": [1, np.float32("inf"), (2.5, np.float64(-np.inf))],
+            "c": True, "d": 7, "e": "x"}
+    assert json_safe(data) == {"a": None, "b": [1, None, [2.5, None]], "c": True, "d": 7,
+                               "e": "x"}

@@ -39,6 +39,7 @@ from hs_robot.outputs import (
     NPZ_SUFFIXES,
     OutputResults,
     check_output_path,
+    json_safe,
     plot_suffixes,
     write_json,
 )
@@ -360,7 +361,7 @@ def build_report(
             report["grip"] = _merged(report["grip"], value)  # contacts) refines it
         else:
             report.setdefault(key, value)
-    out: dict[str, Any] = _finite(report)
+    out: dict[str, Any] = json_safe(report)
     return out
 
 
@@ -373,13 +374,3 @@ def _merged(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]
                     else value)
     return out
 
-
-def _finite(obj: Any) -> Any:
-    """JSON has no NaN/inf: replace them by None."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj

@@ -20,7 +20,6 @@ Sources (``TeleopSettings.source``):
 from __future__ import annotations
 
 import logging
-import math
 import platform
 import time
 from collections.abc import Callable, Mapping
@@ -44,6 +43,7 @@ from hs_robot.outputs import (
     NPZ_SUFFIXES,
     OutputResults,
     check_output_path,
+    json_safe,
     write_json,
 )
 from hs_robot.recording import Recorder, save_recording
@@ -454,19 +454,9 @@ def build_report(settings: TeleopSettings, source: TeleopSource, result: RunResu
     }
     for key, value in extras.items():
         report.setdefault(key, value)
-    out: dict[str, Any] = _finite(report)
+    out: dict[str, Any] = json_safe(report)
     return out
 
-
-def _finite(obj: Any) -> Any:
-    """JSON has no NaN/inf: replace them by None."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 __all__ = [
