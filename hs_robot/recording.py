@@ -129,13 +129,10 @@ class Recorder:
             names = arm.joint_names
             n = arm.n
             q_meas = np.asarray(tr.q_meas, dtype=np.float64).reshape(-1, n)
-            hands = np.empty((len(q_meas), 3))
-            elbows = np.empty((len(q_meas), 3))
             ei = arm.joint_names.index(arm.description.elbow_joint)
-            for i, q in enumerate(q_meas):
-                c = arm.chain(q)
-                hands[i] = c.hand
-                elbows[i] = c.positions[ei]
+            pose = arm.fk_batch(q_meas)  # every frame at once; equals chain() row by row
+            hands = pose.hand
+            elbows = pose.joint_positions[:, ei].copy()
             out[f"{name}/q_cmd"] = np.asarray(tr.q_cmd, dtype=np.float64).reshape(-1, n)
             out[f"{name}/q_meas"] = q_meas
             out[f"{name}/hand_m"] = hands
