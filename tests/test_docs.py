@@ -60,3 +60,16 @@ def test_each_reference_page_cites_an_original_source() -> None:
     uncited = [p.name for p in pages if not re.search(r"https?://|doi\.org/",
                                                       p.read_text(encoding="utf-8"))]
     assert uncited == []
+
+
+def test_the_readme_layout_table_names_every_package_and_top_level_module() -> None:
+    """Each subpackage and top-level module of hs_robot has a row in the README's layout table."""
+    rows = [line for line in (ROOT / "README.md").read_text().splitlines()
+            if line.startswith("| `hs_robot/")]
+    named = " ".join(cell for row in rows for cell in re.findall(r"`(hs_robot/[^`]+)`", row))
+    pkg = ROOT / "hs_robot"
+    parts = [f"hs_robot/{p.name}/" for p in sorted(pkg.iterdir())
+             if p.is_dir() and p.name != "__pycache__"]
+    parts += [f"hs_robot/{p.name}" for p in sorted(pkg.glob("*.py")) if p.name != "__init__.py"]
+    missing = [p for p in parts if p not in named]
+    assert not missing, f"not in the README's layout table: {missing}"
