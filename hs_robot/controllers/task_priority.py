@@ -43,6 +43,11 @@ FloatArray = npt.NDArray[np.float64]
 #: above this fraction of the reach (condition number of J1 J1^T below ~1e4, round-off ~1e-12);
 #: closer to a singularity it takes numpy's SVD projector.
 FLOAT_SIGMA_REACH = 1e-2
+#: The secondary step is skipped while the direction error left after the primary step, as an
+#: arc at the arm's reach, is below this fraction of ``tolerance_m``: the step would be as small
+#: (both steps are linear in the error), and on a shake path that keeps the hand's turn the
+#: error is round-off.
+SECONDARY_SKIP = 1e-2
 #: (wanted world direction, the hand-frame axis that should point there).
 Want = tuple[Vec3, Vec3]
 
@@ -156,6 +161,7 @@ class TaskPrioritySolver(IterativeController):
         wants = wanted_directions(arm, frame)
         reach = arm.reach
         max_err = cfg.error_clamp_reach * reach
+        skip_sq = (SECONDARY_SKIP * cfg.tolerance_m / reach) ** 2
         its = 0
         while True:
             c = chain_of(q)
@@ -175,8 +181,14 @@ class TaskPrioritySolver(IterativeController):
             q1, done, free = self._primary_step(cols, q, lo, hi, (ex, ey, ez))
             scale = cfg.orientation_clamp / dir_norm if dir_norm > cfg.orientation_clamp else 1.0
             errs = residual_direction_errors(done, c.axes, dirs, dir_errs, scale)
-            step = self._secondary_step(cols, c.axes, dirs, errs, free, q1, lo, hi)
-            q = clip_step(q1, step, lo, hi)
+            left_sq = 0.0
+            for ax, ay, az in errs:
+                left_sq += ax * ax + ay * ay + az * az
+            if left_sq > skip_sq:
+                step = self._secondary_step(cols, c.axes, dirs, errs, free, q1, lo, hi)
+                q = clip_step(q1, step, lo, hi)
+            else:
+                q = q1
             its += 1
 
 
@@ -368,8 +380,19 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
         eigenvalue of A at most ``sigma2``; the normal equations square J1's condition number).
     """
     n = len(q)
-    rows_u = tangent_rows(dirs, errs)
-    es = [e for _, e in rows_u]
+    transpose = damping2 is None
+    one = len(dirs) == 1
+    rows_u: list[tuple[Vec3, float]] = []
+    if transpose:
+        # J2^T e = axis_i . m with m = sum_k d_k x e_k (the tangent rows give the same vector),
+        # and the step is Buss's along g = N J2^T e: one projection, no rows.
+        mx = my = mz = 0.0
+        for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
+            mx += dy * ez - dz * ey
+            my += dz * ex - dx * ez
+            mz += dx * ey - dy * ex
+    else:
+        rows_u = tangent_rows(dirs, errs)
     active = list(free)
     step = [0.0] * n
     scale = 1.0
@@ -381,59 +404,76 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
         if active.count(True) <= 3:
             return [0.0] * n
         a00, a01, a02, a11, a12, a22 = inverse3_sym(a)
-        rows: list[list[float]] = []
-        # Each direction's two tangent rows in one pass over the joints: r_i = axis_i . u, then
-        # the projection r - J1^T A^-1 (J1 r) in a second pass.
-        for ((ux, uy, uz), _), ((vx, vy, vz), _) in zip(rows_u[::2], rows_u[1::2]):
-            r0: list[float] = []
-            r1: list[float] = []
-            b0 = b1 = b2 = c0 = c1 = c2 = 0.0
+        if transpose:
+            h: list[float] = []
+            b0 = b1 = b2 = 0.0
+            for (wx, wy, wz), (jx, jy, jz), on in zip(axes, cols, active):
+                x = wx * mx + wy * my + wz * mz if on else 0.0
+                h.append(x)
+                b0 += jx * x
+                b1 += jy * x
+                b2 += jz * x
+            z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 J1 h
+            z1 = a01 * b0 + a11 * b1 + a12 * b2
+            z2 = a02 * b0 + a12 * b1 + a22 * b2
+            g: list[float] = []
+            vx = vy = vz = 0.0  # w = sum g_i axis_i: the direction task moves by w x d_k
+            for x, (wx, wy, wz), (jx, jy, jz), on in zip(h, axes, cols, active):
+                gi = x - (jx * z0 + jy * z1 + jz * z2) if on else 0.0
+                g.append(gi)
+                vx += gi * wx
+                vy += gi * wy
+                vz += gi * wz
+            vv = ev = 0.0
+            for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
+                px, py, pz = vy * dz - vz * dy, vz * dx - vx * dz, vx * dy - vy * dx
+                vv += px * px + py * py + pz * pz
+                ev += ex * px + ey * py + ez * pz
+            alpha = ev / vv if vv > 1e-300 else 0.0
+            step = [alpha * gi for gi in g]
+        elif one:
+            # One direction: its two tangent rows r, s projected by N = I - J1^T A^-1 J1, the
+            # 2x2 damped system on N's Gram (|N r|^2 = r.r - B.A^-1 B with B = J1 r), the step
+            # N (y0 r + y1 s).
+            ((ux, uy, uz), e0), ((sx, sy, sz), e1) = rows_u
+            xs: list[float] = []
+            ys: list[float] = []
+            b0 = b1 = b2 = c0 = c1 = c2 = xx = xy = yy = 0.0
             for (wx, wy, wz), (jx, jy, jz), on in zip(axes, cols, active):
                 if on:
                     x = wx * ux + wy * uy + wz * uz
-                    y = wx * vx + wy * vy + wz * vz
+                    y = wx * sx + wy * sy + wz * sz
                     b0 += jx * x
                     b1 += jy * x
                     b2 += jz * x
                     c0 += jx * y
                     c1 += jy * y
                     c2 += jz * y
+                    xx += x * x
+                    xy += x * y
+                    yy += y * y
                 else:
                     x = y = 0.0
-                r0.append(x)
-                r1.append(y)
-            z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 b
+                xs.append(x)
+                ys.append(y)
+            z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 B
             z1 = a01 * b0 + a11 * b1 + a12 * b2
             z2 = a02 * b0 + a12 * b1 + a22 * b2
-            y0 = a00 * c0 + a01 * c1 + a02 * c2
+            y0 = a00 * c0 + a01 * c1 + a02 * c2  # A^-1 C
             y1 = a01 * c0 + a11 * c1 + a12 * c2
             y2 = a02 * c0 + a12 * c1 + a22 * c2
-            rows.append([(x - (jx * z0 + jy * z1 + jz * z2)) if on else 0.0
-                         for x, (jx, jy, jz), on in zip(r0, cols, active)])
-            rows.append([(y - (jx * y0 + jy * y1 + jz * y2)) if on else 0.0
-                         for y, (jx, jy, jz), on in zip(r1, cols, active)])
-        if damping2 is None:
-            g = [0.0] * n
-            for row, e in zip(rows, es):
-                g = [gi + e * ri for gi, ri in zip(g, row)]
-            vv = ev = 0.0
-            for row, e in zip(rows, es):
-                v = 0.0
-                for ri, gi in zip(row, g):
-                    v += ri * gi
-                vv += v * v
-                ev += e * v
-            alpha = ev / vv if vv > 1e-300 else 0.0
-            step = [alpha * gi for gi in g]
+            g00 = xx - (b0 * z0 + b1 * z1 + b2 * z2) + damping2
+            g01 = xy - (b0 * y0 + b1 * y1 + b2 * y2)
+            g11 = yy - (c0 * y0 + c1 * y1 + c2 * y2) + damping2
+            inv = 1.0 / (g00 * g11 - g01 * g01)
+            w0 = (g11 * e0 - g01 * e1) * inv
+            w1 = (g00 * e1 - g01 * e0) * inv
+            k0, k1, k2 = w0 * z0 + w1 * y0, w0 * z1 + w1 * y1, w0 * z2 + w1 * y2
+            step = [(w0 * x + w1 * y - (jx * k0 + jy * k1 + jz * k2)) if on else 0.0
+                    for x, y, (jx, jy, jz), on in zip(xs, ys, cols, active)]
         else:
-            w = solve_gram(rows, es, damping2)
-            if len(w) == 2:
-                w0, w1 = w
-                step = [w0 * p + w1 * r for p, r in zip(rows[0], rows[1])]
-            else:
-                step = [0.0] * n
-                for row, wk in zip(rows, w):
-                    step = [si + wk * ri for si, ri in zip(step, row)]
+            step = _projected_rows_step(rows_u, axes, cols, active,
+                                        (a00, a01, a02, a11, a12, a22), damping2)
         # Joints on a bound the step pushes outward are dropped (and the step computed again);
         # otherwise the largest scale in [0, 1] keeping the whole step in the box, in one pass.
         blocked = False
@@ -458,6 +498,33 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
         if not blocked:
             break
     return step if scale == 1.0 else [scale * d for d in step]
+
+
+def _projected_rows_step(rows_u: Sequence[tuple[Vec3, float]], axes: Sequence[Vec3],
+                         cols: Sequence[Vec3], active: Sequence[bool], a_inv: Sym3,
+                         damping2: float) -> list[float]:
+    """The damped step on the tangent rows of several directions, each row projected by N."""
+    a00, a01, a02, a11, a12, a22 = a_inv
+    es = [e for _, e in rows_u]
+    rows: list[list[float]] = []
+    for (ux, uy, uz), _ in rows_u:
+        r: list[float] = []
+        b0 = b1 = b2 = 0.0
+        for (wx, wy, wz), (jx, jy, jz), on in zip(axes, cols, active):
+            x = wx * ux + wy * uy + wz * uz if on else 0.0
+            r.append(x)
+            b0 += jx * x
+            b1 += jy * x
+            b2 += jz * x
+        z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 J1 r
+        z1 = a01 * b0 + a11 * b1 + a12 * b2
+        z2 = a02 * b0 + a12 * b1 + a22 * b2
+        rows.append([(x - (jx * z0 + jy * z1 + jz * z2)) if on else 0.0
+                     for x, (jx, jy, jz), on in zip(r, cols, active)])
+    step = [0.0] * len(active)
+    for row, wk in zip(rows, solve_gram(rows, es, damping2)):
+        step = [si + wk * ri for si, ri in zip(step, row)]
+    return step
 
 
 # --- the numpy reference -------------------------------------------------------------------------
