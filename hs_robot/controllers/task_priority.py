@@ -380,10 +380,9 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
         eigenvalue of A at most ``sigma2``; the normal equations square J1's condition number).
     """
     n = len(q)
-    transpose = damping2 is None
     one = len(dirs) == 1
     rows_u: list[tuple[Vec3, float]] = []
-    if transpose:
+    if damping2 is None:
         # J2^T e = axis_i . m with m = sum_k d_k x e_k (the tangent rows give the same vector),
         # and the step is Buss's along g = N J2^T e: one projection, no rows.
         mx = my = mz = 0.0
@@ -404,7 +403,7 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
         if active.count(True) <= 3:
             return [0.0] * n
         a00, a01, a02, a11, a12, a22 = inverse3_sym(a)
-        if transpose:
+        if damping2 is None:
             h: list[float] = []
             b0 = b1 = b2 = 0.0
             for (wx, wy, wz), (jx, jy, jz), on in zip(axes, cols, active):
