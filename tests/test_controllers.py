@@ -456,3 +456,32 @@ def test_stalled_flag_marks_a_local_minimum() -> None:
     assert res.stalled and not res.reachable
     reached = ctl.solve(res.q, arm.chain(res.q.tolist()).hand, DT)
     assert not reached.stalled and reached.reachable
+
+
+@pytest.mark.parametrize("name", ["jt", "dls"])
+def test_skipped_secondary_step_changes_no_result(name: str,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Skipping the task-priority secondary step while the direction error is below
+    SECONDARY_SKIP of the tolerance changes no frame's joint angles by more than 1e-6 rad (on
+    the handshake's shake path and on a target whose palm normal has to turn)."""
+    from hs_robot.bench.controllers import shake_case
+    from hs_robot.controllers import task_priority
+
+    case = shake_case(ARM)
+    c = ARM.chain(case.q0)
+    normal, _ = ARM.hand_rotation_axes(c.rotation)
+    turned = HandTarget(np.array(c.hand), np.array(normal) + np.array([0.0, 0.0, 0.3]))
+
+    def frames(skip: float) -> list[np.ndarray]:
+        monkeypatch.setattr(task_priority, "SECONDARY_SKIP", skip)
+        out = []
+        for targets in (case.targets[:90], [turned] * 60):
+            ctl = make_controller(name, ARM)
+            q = np.array(case.q0)
+            for t in targets:
+                q = ctl.solve(q, t, DT).q
+                out.append(q)
+        return out
+
+    for a, b in zip(frames(task_priority.SECONDARY_SKIP), frames(0.0)):
+        np.testing.assert_allclose(a, b, rtol=0.0, atol=1e-6)
