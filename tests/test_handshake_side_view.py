@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from hs_robot.arm import ArmModel
+from hs_robot.arm.batch_ik import BatchIKConfig, solve_reach_batch
 from hs_robot.errors import ConfigError
 from hs_robot.handshake.animation import PitchedShake, ShakePath
 from hs_robot.handshake.character import facing_pair
@@ -21,6 +23,7 @@ from hs_robot.handshake.metrics import line_angles_deg, side_view_angles_deg
 from hs_robot.handshake.model import (
     HandshakeParams,
     grip_target,
+    pitched_finger,
     plan_batch,
     plan_handshake,
     shake_pitch,
@@ -160,6 +163,86 @@ def test_planned_poses_keep_the_joint_margin_and_the_palm_above_the_floor() -> N
     assert isinstance(bad, Exception) and "no contact point" in str(bad)
 
 
+def _unlimited(arm: ArmModel) -> ArmModel:
+    """``arm`` with every joint range widened by 1 rad at both ends (IK that never clamps)."""
+    d = arm.description
+    joints = tuple(replace(j, lower=j.lower - 1.0, upper=j.upper + 1.0) for j in d.joints)
+    return ArmModel(replace(d, joints=joints))
+
+
+#: Scenes where the contact's pitch is set by a joint limit (close range, mismatched arms).
+PRESSED = [facing_pair(s) for s in (0.25, 0.27, 0.28, 0.29, 0.31, 0.33)] + [
+    facing_pair(0.42, scales=(0.6, 1.5)), facing_pair(0.24, scales=(0.6, 0.6))]
+
+
+@pytest.mark.parametrize("pair", PRESSED, ids=lambda p: f"{p[0].arm.base_position[0]:+.3f}"
+                         f"x{p[0].arm.scale:g}/{p[1].arm.scale:g}")
+def test_planned_shake_keeps_every_joint_inside_its_margin_all_the_way(pair: Any) -> None:
+    """At every level of the shake (not only at the planner's checked levels) the hand target
+    the run will ask for (position, palm normal, pitched finger) is reached exactly by joint
+    angles at least joint_margin inside the limits (within the planner's 0.006 direction
+    tolerance): a plan pressed on a limit left jt on its lift limit at 0.27 m and the measured
+    elbows 20 mm from the plan's."""
+    p = HandshakeParams()
+    plan = plan_handshake(*pair, p)
+    path = ShakePath(plan.contact, plan.shake, 1, 2.0)
+    for ch in pair:
+        free = _unlimited(ch.arm)
+        tgt = grip_target(ch.arm, plan.contact)
+        assert tgt.normal is not None and tgt.finger is not None
+        anim = PitchedShake(path, tgt.normal, tgt.finger, plan.shake_pitch[ch.name],
+                            offset=tgt.position - plan.contact, base=ch.arm.base_position)
+        lim = ch.arm.limits
+        q = plan.q_contact[ch.name]
+        for t in np.linspace(0.0, 0.75, 31):  # contact -> highest -> lowest point
+            target = anim.target(float(t))
+            assert target.normal is not None and target.finger is not None
+            res = solve_reach_batch(free, target.position[None], target.normal[None],
+                                    target.finger[None], q[None], tolerance_m=1e-7,
+                                    config=BatchIKConfig(iterations=400,
+                                                         direction_tolerance=1e-5))
+            q = res.q[0]
+            assert res.error_m[0] < 1e-5
+            pose = free.fk(q)
+            assert target.normal is not None and target.finger is not None
+            assert np.linalg.norm(pose.palm_normal - target.normal) < 1e-3
+            assert np.linalg.norm(pose.finger - target.finger) < 1e-3
+            assert np.all(q >= lim[:, 0] + p.joint_margin - 0.006), (t, q)
+            assert np.all(q <= lim[:, 1] - p.joint_margin + 0.006), (t, q)
+
+
+def test_pitched_shake_fingers_point_away_from_the_base_when_the_shake_leans() -> None:
+    """With the arm's base given, the level finger at every level points horizontally from the
+    base to the hand (what a five-joint arm can take) and the palm normal stays horizontal and
+    perpendicular to it, even where the shake is off vertical (arms of different sizes)."""
+    left, right = facing_pair(0.42, scales=(0.6, 1.5))
+    plan = plan_handshake(left, right)
+    assert abs(plan.shake[0]) > 0.005  # the elbow line tilts, so the shake leans
+    path = ShakePath(plan.contact, plan.shake, 1, 2.0)
+    for ch in (left, right):
+        tgt = grip_target(ch.arm, plan.contact)
+        assert tgt.normal is not None and tgt.finger is not None
+        anim = PitchedShake(path, tgt.normal, tgt.finger, plan.shake_pitch[ch.name],
+                            offset=tgt.position - plan.contact, base=ch.arm.base_position)
+        for t in (0.0, 0.125, 0.25, 0.5, 0.75):
+            target = anim.target(t)
+            assert target.normal is not None and target.finger is not None
+            d = (target.position - ch.arm.base_position)[:2]
+            level = np.array([*(d / np.linalg.norm(d)), 0.0])
+            pitch = shake_pitch(path.level(t), plan.shake_pitch[ch.name])
+            np.testing.assert_allclose(target.finger, pitched_finger(level, pitch), atol=1e-12)
+            np.testing.assert_allclose(target.normal, np.cross([0.0, 0.0, 1.0], level),
+                                       atol=1e-12)
+
+
+def test_an_infeasible_pair_says_which_check_failed() -> None:
+    """The planner's refusal counts the candidates by the first check each failed."""
+    (bad,) = plan_batch([facing_pair(0.67)])
+    assert isinstance(bad, Exception)
+    msg = str(bad)
+    assert "candidate points" in msg and "the shake leaves the reach margin" in msg
+
+
 def test_new_parameters_are_checked() -> None:
     """Out-of-range planner parameters are refused, naming the field."""
     with pytest.raises(ConfigError, match="wrist_pitch_gain"):
@@ -172,7 +255,7 @@ def test_new_parameters_are_checked() -> None:
 #: Separations at both ends of the range, scale pairs within 0.6-1.5 (bases apart in proportion),
 #: a base 0.1 m higher or lower, turned by +-30 deg, and a mix.
 RANGE = [
-    {"separation": 0.25}, {"separation": 0.65},
+    {"separation": 0.25}, {"separation": 0.27}, {"separation": 0.28}, {"separation": 0.65},
     {"left_scale": 0.6, "right_scale": 1.5, "separation": 0.42},
     {"left_scale": 1.5, "right_scale": 0.6, "separation": 0.42},
     {"left_scale": 0.6, "right_scale": 0.6, "separation": 0.24},
@@ -183,7 +266,10 @@ RANGE = [
 ]
 #: Where the jt controller's 3 iterations per frame keep up (see the README for its range).
 JT_RANGE = [
-    {"separation": 0.36}, {"separation": 0.56}, {"left_scale": 0.8, "right_scale": 1.2},
+    {"separation": 0.25}, {"separation": 0.27}, {"separation": 0.28}, {"separation": 0.29},
+    {"separation": 0.36}, {"separation": 0.56}, {"separation": 0.65},
+    {"left_scale": 0.8, "right_scale": 1.2},
+    {"left_scale": 0.6, "right_scale": 1.5, "separation": 0.42},
     {"right_height": -0.1}, {"right_height": 0.1},
     {"right_yaw_deg": -30.0}, {"right_yaw_deg": 30.0},
     {"right_height": 0.1, "right_yaw_deg": 30.0, "left_scale": 0.8},
@@ -191,7 +277,9 @@ JT_RANGE = [
 
 
 def _run(point: dict[str, float], controller: str) -> dict[str, Any]:
-    settings = replace(settings_for(point, controllers=(controller, controller)), shakes=1)
+    # Three shakes, as a user runs it: at 0.27 m a plan pressed on a joint limit kept the
+    # first stroke right and lost the posture on the later ones.
+    settings = settings_for(point, controllers=(controller, controller))
     r: dict[str, Any] = run_handshake(settings).report
     return r
 

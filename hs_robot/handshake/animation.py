@@ -200,7 +200,7 @@ class PitchedShake(PartialAnimation):
 
     def __init__(self, path: ShakePath, normal: npt.ArrayLike, level: npt.ArrayLike,
                  pitch: tuple[float, float, float], offset: npt.ArrayLike | None = None,
-                 label: str = "shake") -> None:
+                 label: str = "shake", base: npt.ArrayLike | None = None) -> None:
         n = np.asarray(normal, dtype=np.float64)
         f = np.asarray(level, dtype=np.float64)
         low, mid, high = (float(v) for v in pitch)
@@ -211,11 +211,23 @@ class PitchedShake(PartialAnimation):
         self._mid, self._a, self._b = mid, high - low, 2.0 * (high + low - 2.0 * mid)
         self._n3 = tuple(n.tolist())
         self._f3 = tuple(f.tolist())
+        # With the arm's base, the level finger points from it to the hand at every level, as
+        # the plan solved it (a shake off vertical moves the hand sideways of the contact's
+        # direction, and a 5-joint arm can only point its fingers away from its pan axis).
+        self._base = None if base is None else tuple(
+            float(v) for v in np.asarray(base, dtype=np.float64).reshape(3)[:2])
 
     def target(self, t: float) -> HandTarget:
         level = self._shake_path.level(t)
         pitch = self._mid + (self._a + self._b * level) * level
         c, s = math.cos(pitch), math.sin(pitch)
+        pos = self._position_xyz(t)
         fx, fy, fz = self._f3
-        return HandTarget.from_floats(self._position_xyz(t), self._n3,
-                                      (c * fx, c * fy, c * fz + s))
+        normal = self._n3
+        if self._base is not None:
+            dx, dy = pos[0] - self._base[0], pos[1] - self._base[1]
+            d = math.hypot(dx, dy)
+            if d > 1e-9:
+                fx, fy = dx / d, dy / d
+                normal = (-fy, fx, 0.0)
+        return HandTarget.from_floats(pos, normal, (c * fx, c * fy, c * fz + s))

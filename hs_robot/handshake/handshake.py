@@ -354,7 +354,8 @@ class HandshakeInteraction(Interaction):
         tgt = grip_target(p.character.arm, path.contact)
         assert tgt.normal is not None and tgt.finger is not None
         return PitchedShake(path, tgt.normal, tgt.finger, plan.shake_pitch[p.name],
-                            offset=tgt.position - path.contact)
+                            offset=tgt.position - path.contact,
+                            base=p.character.arm.base_position)
 
     def _to_neutral(self, p: _Participant, duration: float, label: str) -> PartialAnimation:
         start, orient = self._current(p)

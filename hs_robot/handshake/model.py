@@ -77,7 +77,7 @@ class HandshakeParams:
     reach_margin: float = 0.97
     plan_tolerance: float = 1e-3
     shake_tolerance: float = 1e-4
-    orientation_tolerance: float = 0.02
+    orientation_tolerance: float = 0.006
     max_contact_pitch: float = 1.2
     wrist_pitch_gain: float = 1.5
     floor_clearance: float = 0.005
@@ -286,6 +286,24 @@ _GAINED_SWING_MAX = 0.6
 _IK_DIRECTION_TOLERANCE = 0.005
 _IK_CONFIGS = {n: BatchIKConfig(iterations=n, direction_tolerance=_IK_DIRECTION_TOLERANCE)
                for n in (_CONTACT_ITERATIONS, _SHAKE_ITERATIONS)}
+#: Where the joint limits set the contact's pitch, it is found with the joints this much
+#: further inside their margins [rad]: a contact pressed on the margin leaves the pitch
+#: parabola no room, and at 0.27 m the lift then left its margin by 0.019 rad on the way down
+#: (0.03 rad from its hard limit), where jt's transient pressed it on the limit.
+_CONTACT_ROOM = 0.05
+#: Why a candidate failed, by the first check it failed (what an infeasible pair's message
+#: counts).
+_WHY = ("", "the hand cannot reach the contact inside the joint margins",
+        "the palm cannot be vertical at the contact",
+        "the fingers would pitch beyond max_contact_pitch at the contact",
+        "the lowest point of the shake is out of the joints' reach",
+        "the joints leave their margins along the shake",
+        "the shake leaves the reach margin", "the palm would touch the floor")
+(_OK, _CONTACT_REACH, _CONTACT_PALM, _CONTACT_PITCH, _SHAKE_LOW, _SHAKE_PATH, _SHAKE_REACH,
+ _SHAKE_FLOOR) = range(len(_WHY))
+#: Levels checked along the shake besides the lowest point (the wrist's parabola must keep the
+#: joints inside their margins everywhere between the ends).
+_CHECK_LEVELS = (0.5, -0.375, -0.25, -0.125, 0.125, 0.25, 0.375)
 
 
 class _Arms(NamedTuple):
@@ -313,6 +331,18 @@ class _Arms(NamedTuple):
     def grips(self, contact: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         forward = np.column_stack([self.cs, np.zeros(len(self.cs))])
         return grip_targets(self.base, forward, self.half, contact)
+
+    def facing(self, anchor: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # The palm normal and level finger of a hand at ``anchor`` (k, 3), as grip_targets has
+        # them: the finger points horizontally from the base to the anchor, so a hand moved
+        # off its contact (a shake not quite vertical) keeps an orientation the arm can take.
+        d = anchor[:, :2] - self.base[:, :2]
+        n = np.hypot(d[:, 0], d[:, 1])
+        ok = n > 1e-9
+        fx = np.where(ok, d[:, 0] / np.where(ok, n, 1.0), self.cs[:, 0])
+        fy = np.where(ok, d[:, 1] / np.where(ok, n, 1.0), self.cs[:, 1])
+        zero = np.zeros(len(n))
+        return np.stack([-fy, fx, zero], axis=1), np.stack([fx, fy, zero], axis=1)
 
     def within_reach(self, anchor: FloatArray, margin: float) -> npt.NDArray[np.bool_]:
         d = anchor - self.shoulder
@@ -461,6 +491,7 @@ def plan_batch(
                                   p.reach_margin)
         ok = reach[:len(ws)] & reach[len(ws):]
         cands.append((ws[ok], dz[ok]))
+    failed = np.zeros((n_pairs, len(_WHY)), dtype=np.intp)  # per pair, by first failed check
     cursor = 0
     for size in _ROUNDS:
         idx_l: list[int] = []
@@ -476,8 +507,10 @@ def plan_batch(
         if not idx_l:
             continue
         idx = np.array(idx_l, dtype=np.intp)
-        for k, plan in _first_feasible(pairs, sides, models, idx, np.array(ws_l),
-                                       np.array(dz_l), p):
+        found, why = _first_feasible(pairs, sides, models, idx, np.array(ws_l),
+                                     np.array(dz_l), p)
+        np.add.at(failed, (idx, why), 1)
+        for k, plan in found:
             if results[k] is None:
                 results[k] = plan
     out: list[HandshakePlan | InteractionError] = []
@@ -487,10 +520,13 @@ def plan_batch(
             tried = min(n, cursor)
             which = (f"all {n} candidate points within reach" if tried == n
                      else f"the nearest {tried} of {n} candidate points within reach")
+            reasons = "; ".join(f"{c} where {_WHY[w]}" for w, c in enumerate(failed[i])
+                                if w != _OK and c)
             r = InteractionError(
                 f"no contact point between the arms is reachable by both, with room for the "
                 f"shake (arms {gap[i]:.2f} m apart, reaches {left_a.reach[i]:.2f} m and "
-                f"{right_a.reach[i]:.2f} m; {which} failed the joint limits or the shake)")
+                f"{right_a.reach[i]:.2f} m; {which} failed the joint limits or the shake: "
+                f"{reasons or 'none tried'})")
         out.append(r)
     return out
 
@@ -504,13 +540,16 @@ class _Shake(NamedTuple):
     q_high: FloatArray  # (2m, n) [rad]
     pitch: FloatArray  # (2m, 2) finger elevation at the lowest, highest point [rad]
     elbows_low: FloatArray  # (2m, 3) [m]
+    why: npt.NDArray[np.intp]  # (m,) the first check failed (_WHY), _OK where it shook
 
 
 def _first_feasible(pairs: Sequence[tuple[Character, Character]], sides: tuple[_Arms, _Arms],
                     models: list[ArmModel], idx: npt.NDArray[np.intp], ws: FloatArray,
-                    dz: FloatArray, p: HandshakeParams) -> list[tuple[int, HandshakePlan]]:
+                    dz: FloatArray, p: HandshakeParams
+                    ) -> tuple[list[tuple[int, HandshakePlan]], npt.NDArray[np.intp]]:
     """Judge candidate rows (pair ``idx``, weight ``ws``, height shift ``dz``); the feasible
-    ones as plans, each pair's in its candidate order."""
+    ones as plans, each pair's in its candidate order, and per row the first check it failed
+    (:data:`_WHY`)."""
     rows = [arms.take(idx) for arms in sides]
     k = len(idx)
     lift = p.height_offset * 0.5 * (rows[0].scale + rows[1].scale) + dz
@@ -519,15 +558,17 @@ def _first_feasible(pairs: Sequence[tuple[Character, Character]], sides: tuple[_
     # call and per iteration, not per row.
     both = _Arms.concat(rows)
     anchor, normal, level = both.grips(np.concatenate([contact, contact]))
-    q, pitch, good = _contact_pose(both, models, (anchor, normal, level), p)
-    ok = good[:k] & good[k:]
+    q, pitch, why2 = _contact_pose(both, models, (anchor, normal, level), p)
+    why = np.maximum(why2[:k], why2[k:])  # both arms' codes; any failure is nonzero
+    ok = why == _OK
     sel = np.flatnonzero(ok)
     if not sel.size:
-        return []
+        return [], why
     rows2 = np.concatenate([sel, sel + k])
     sh = _solve_shake(both.take(rows2), models, (anchor[rows2], normal[rows2], level[rows2]),
                       q[rows2], pitch[rows2], p)
     ok[sel] = sh.ok
+    why[sel] = sh.why
     m = sel.size
     at = {int(r): j for j, r in enumerate(sel.tolist())}
     finger = np.cos(pitch)[:, None] * level + np.sin(pitch)[:, None] * _Z
@@ -556,12 +597,12 @@ def _first_feasible(pairs: Sequence[tuple[Character, Character]], sides: tuple[_
             q_shake={n: (sh.q_low[j + side * m].copy(), sh.q_high[j + side * m].copy())
                      for side, n in enumerate(names)},
         )))
-    return plans
+    return plans, why
 
 
 def _contact_pose(arms: _Arms, models: list[ArmModel],
                   grips: tuple[FloatArray, FloatArray, FloatArray], p: HandshakeParams
-                  ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
+                  ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.intp]]:
     """Joint angles at the contact, the finger's pitch there [rad] and whether it is reached.
 
     The finger is asked to be level; where the joint limits keep it from that (at close range
@@ -570,22 +611,29 @@ def _contact_pose(arms: _Arms, models: list[ArmModel],
     imposed. Both hands of a pair pitch alike, so the palms still face each other.
     """
     anchor, normal, level = grips
-    q, err, _ = _reach(arms, models, grips, arms.home, _CONTACT_ITERATIONS)
+    roomy = [_planning_model(m.description, _CONTACT_ROOM) for m in models]
+    q, err, _ = _reach(arms, roomy, grips, arms.home, _CONTACT_ITERATIONS)
     n_now, f_now = _hand_directions(arms, models, q)
     pitch = np.arcsin(np.clip(f_now[:, 2], -1.0, 1.0))
     level_ok = np.linalg.norm(f_now - level, axis=1) <= p.orientation_tolerance
     pitch = np.where(level_ok, 0.0, pitch)
-    good = ((err <= p.plan_tolerance)
-            & (np.linalg.norm(n_now - normal, axis=1) <= p.orientation_tolerance)
-            & (np.abs(pitch) <= p.max_contact_pitch))
+    why = np.full(len(q), _OK, dtype=np.intp)
+    why[np.abs(pitch) > p.max_contact_pitch] = _CONTACT_PITCH
+    # A level finger the limits forbid tilts the palm too: a pitched hand's palm is judged
+    # once its pitch is imposed, below.
+    why[level_ok & (np.linalg.norm(n_now - normal, axis=1) > p.orientation_tolerance)] = \
+        _CONTACT_PALM
+    why[err > p.plan_tolerance] = _CONTACT_REACH
+    good = why == _OK
     redo = np.flatnonzero(good & ~level_ok)
     if redo.size:  # impose the pitch found, as the approach will ask for it
         f = np.cos(pitch[redo])[:, None] * level[redo] + np.sin(pitch[redo])[:, None] * _Z
         qr, er, dr = _reach(arms.take(redo), models, (anchor[redo], normal[redo], f), q[redo],
                             _SHAKE_ITERATIONS)
         q[redo] = qr
-        good[redo] = (er <= p.plan_tolerance) & (dr <= p.orientation_tolerance)
-    return q, pitch, good
+        why[redo[er > p.plan_tolerance]] = _CONTACT_REACH
+        why[redo[(er <= p.plan_tolerance) & (dr > p.orientation_tolerance)]] = _CONTACT_PALM
+    return q, pitch, why
 
 
 def _solve_shake(arms: _Arms, models: list[ArmModel],
@@ -605,13 +653,13 @@ def _solve_shake(arms: _Arms, models: list[ArmModel],
        fail with the gain try once more with the least-motion pitch (gain 1).
     """
     m = len(q_contact) // 2
-    anchor, normal, level = grips
+    anchor = grips[0]  # the palm directions follow each point (_Arms.facing)
     tol, otol = p.plan_tolerance, p.orientation_tolerance
     el = _elbows(arms, models, q_contact)
     s1, ok1 = _shake_vectors(el[:m], el[m:], p.shake_ratio)
     # Step 1 needs only the wrist's pitch, which hardly moves with the last millimetres of
     # the shake: two iterations, the second solving the lowest and the highest point at once.
-    q_low1, ok1 = _fixed_point(arms, models, anchor, normal, None, q_contact, s1, ok1, p,
+    q_low1, ok1 = _fixed_point(arms, models, anchor, None, q_contact, s1, ok1, p,
                                iterations=1)
     free = np.zeros((2 * m, 2))
     q_high1 = q_contact.copy()
@@ -621,8 +669,8 @@ def _solve_shake(arms: _Arms, models: list[ArmModel],
         sub = arms.take(r2)
         s2 = np.concatenate([s1[sel], s1[sel]])
         ends = np.concatenate([anchor[r2] - 0.5 * s2, anchor[r2] + 0.5 * s2])
-        q4, e4, d4 = _reach(_Arms.concat([sub, sub]), models,
-                            (ends, np.tile(normal[r2], (2, 1)), None),
+        sub2 = _Arms.concat([sub, sub])
+        q4, e4, d4 = _reach(sub2, models, (ends, sub2.facing(ends)[0], None),
                             np.concatenate([q_low1[r2], q_contact[r2]]), _SHAKE_ITERATIONS)
         n2 = r2.size
         q_low1[r2], q_high1[r2] = q4[:n2], q4[n2:]
@@ -637,7 +685,8 @@ def _solve_shake(arms: _Arms, models: list[ArmModel],
             free[r2, end] = np.arcsin(np.clip(fz, -1.0, 1.0))
     mid = contact_pitch[:, None]
     out = _Shake(np.zeros(m, dtype=bool), s1.copy(), q_low1.copy(), q_high1.copy(),
-                 np.zeros((2 * m, 2)), np.zeros((2 * m, 3)))
+                 np.zeros((2 * m, 2)), np.zeros((2 * m, 3)),
+                 np.where(ok1, _OK, _SHAKE_LOW).astype(np.intp))
     todo = ok1.copy()
     for gain in dict.fromkeys((p.wrist_pitch_gain, 1.0)):
         if not todo.any():
@@ -647,9 +696,9 @@ def _solve_shake(arms: _Arms, models: list[ArmModel],
         swing = free - mid
         cap = np.maximum(np.abs(swing), _GAINED_SWING_MAX)
         pitch = mid + np.clip(gain * swing, -cap, cap)
-        fingers = [_pitched(level, pitch[:, end]) for end in (0, 1)]
         s = s1.copy()
-        q_low, ok = _fixed_point(arms, models, anchor, normal, fingers[0], q_low1, s, todo, p)
+        q_low, ok = _fixed_point(arms, models, anchor, pitch[:, 0], q_low1, s, todo, p)
+        out.why[todo & ~ok] = _SHAKE_LOW
         q_high = q_high1.copy()
         sel = np.flatnonzero(ok)
         if sel.size:
@@ -657,22 +706,24 @@ def _solve_shake(arms: _Arms, models: list[ArmModel],
             sub = arms.take(r2)
             s2 = np.concatenate([s[sel], s[sel]])
             hi = anchor[r2] + 0.5 * s2
-            # The highest point, and the quarter levels on the way (the wrist's parabola must
-            # stay inside the joints' margins between the ends too), in one call.
-            levels = (0.5, -0.25, 0.25)
+            # The highest point, and the levels on the way, in one call.
+            levels = _CHECK_LEVELS
+            nl = len(levels)
             n2 = r2.size
             trio = (pitch[r2, 0], mid[r2, 0], pitch[r2, 1])
             pts = np.concatenate([anchor[r2] + lv * s2 for lv in levels])
-            fs = np.concatenate([_pitched(level[r2], np.array([shake_pitch(lv, t) for t in
-                                                               zip(*trio)]))
-                                 for lv in levels])
-            q_start = np.concatenate([q_high1[r2], 0.5 * (q_contact[r2] + q_low[r2]),
-                                      0.5 * (q_contact[r2] + q_high1[r2])])
-            qx, ex, dx = _reach(_Arms.concat([sub, sub, sub]), models,
-                                (pts, np.tile(normal[r2], (3, 1)), fs), q_start,
-                                _SHAKE_ITERATIONS)
+            subs = _Arms.concat([sub] * nl)
+            n_pts, l_pts = subs.facing(pts)
+            fs = _pitched(l_pts, np.concatenate([np.array([shake_pitch(lv, t) for t in
+                                                           zip(*trio)]) for lv in levels]))
+            # Each level starts from the ends' poses blended toward it.
+            q_start = np.concatenate([
+                q_high1[r2] if lv == 0.5 else q_contact[r2] + 2.0 * abs(lv) * (
+                    (q_high1[r2] if lv > 0 else q_low[r2]) - q_contact[r2])
+                for lv in levels])
+            qx, ex, dx = _reach(subs, models, (pts, n_pts, fs), q_start, _SHAKE_ITERATIONS)
             qh = qx[:n2]
-            reached = ((ex <= tol) & (dx <= otol)).reshape(3, n2).all(axis=0)
+            reached = ((ex <= tol) & (dx <= otol)).reshape(nl, n2).all(axis=0)
             eh, dh = np.where(reached, 0.0, np.inf), np.zeros(n2)
             q_high[r2] = qh
             lo = anchor[r2] - 0.5 * s2
@@ -680,13 +731,19 @@ def _solve_shake(arms: _Arms, models: list[ArmModel],
             floor = np.minimum(arms.base[r2, 2], arms.base[np.concatenate([sel + m, sel]), 2])
             tilt = np.abs(pitch[r2, 0])
             corner = sub.palm[:, 1] * np.cos(tilt) + sub.palm[:, 0] * np.sin(tilt)
-            fine = ((eh <= tol) & (dh <= otol) & sub.within_reach(hi, p.reach_margin)
-                    & sub.within_reach(lo, p.reach_margin)
-                    & (lo[:, 2] - corner >= floor + p.floor_clearance * arms.scale[r2]))
-            ok[sel] &= fine[:sel.size] & fine[sel.size:]
+            checks = ((_SHAKE_PATH, (eh <= tol) & (dh <= otol)),
+                      (_SHAKE_REACH, sub.within_reach(hi, p.reach_margin)
+                       & sub.within_reach(lo, p.reach_margin)),
+                      (_SHAKE_FLOOR, lo[:, 2] - corner >= floor
+                       + p.floor_clearance * arms.scale[r2]))
+            for code, passed in reversed(checks):  # the first failed check is kept
+                both_pass = passed[:sel.size] & passed[sel.size:]
+                out.why[sel[~both_pass]] = code
+                ok[sel] &= both_pass
         done = np.flatnonzero(ok)
         r2 = np.concatenate([done, done + m])
         out.ok[done] = True
+        out.why[done] = _OK
         out.shake[done] = s[done]
         out.q_low[r2], out.q_high[r2], out.pitch[r2] = q_low[r2], q_high[r2], pitch[r2]
         todo &= ~ok
@@ -703,12 +760,12 @@ def _pitched(level: FloatArray, pitch: FloatArray) -> FloatArray:
     return out
 
 
-def _fixed_point(arms: _Arms, models: list[ArmModel], anchor: FloatArray, normal: FloatArray,
-                 finger: FloatArray | None, q0: FloatArray, s: FloatArray,
+def _fixed_point(arms: _Arms, models: list[ArmModel], anchor: FloatArray,
+                 pitch: FloatArray | None, q0: FloatArray, s: FloatArray,
                  ok: npt.NDArray[np.bool_], p: HandshakeParams, iterations: int | None = None
                  ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
     """Iterate s <- shake of the elbows where both arms reach the lowest point contact - s/2
-    (``finger`` imposed there, or free), from ``q0``, on the rows still ``ok``. ``s`` (m, 3)
+    (``pitch`` imposed there, or free), from ``q0``, on the rows still ``ok``. ``s`` (m, 3)
     is updated in place; returns the angles at the lowest point and which rows settled (with
     a fixed number of ``iterations``: which rows were reached)."""
     m = len(s)
@@ -723,8 +780,10 @@ def _fixed_point(arms: _Arms, models: list[ArmModel], anchor: FloatArray, normal
         r2 = np.concatenate([act, act + m])
         sub = arms.take(r2)
         s2 = np.concatenate([s[act], s[act]])
-        qa, ea, da = _reach(sub, models, (anchor[r2] - 0.5 * s2, normal[r2],
-                                          None if finger is None else finger[r2]),
+        low = anchor[r2] - 0.5 * s2
+        n_low, l_low = sub.facing(low)
+        qa, ea, da = _reach(sub, models, (low, n_low,
+                                          None if pitch is None else _pitched(l_low, pitch[r2])),
                             q[r2], _SHAKE_ITERATIONS)
         q[r2] = qa
         na = act.size
