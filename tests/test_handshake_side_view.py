@@ -172,7 +172,7 @@ def _unlimited(arm: ArmModel) -> ArmModel:
 
 #: Scenes where the contact's pitch is set by a joint limit (close range, mismatched arms).
 PRESSED = [facing_pair(s) for s in (0.25, 0.27, 0.28, 0.29, 0.31, 0.33)] + [
-    facing_pair(0.42, scales=(0.6, 1.5)), facing_pair(0.24, scales=(0.6, 0.6))]
+    facing_pair(0.32, scales=(0.6, 1.0)), facing_pair(0.24, scales=(0.6, 0.6))]
 
 
 @pytest.mark.parametrize("pair", PRESSED, ids=lambda p: f"{p[0].arm.base_position[0]:+.3f}"
@@ -215,7 +215,7 @@ def test_pitched_shake_fingers_point_away_from_the_base_when_the_shake_leans() -
     """With the arm's base given, the level finger at every level points horizontally from the
     base to the hand (what a five-joint arm can take) and the palm normal stays horizontal and
     perpendicular to it, even where the shake is off vertical (arms of different sizes)."""
-    left, right = facing_pair(0.42, scales=(0.6, 1.5))
+    left, right = facing_pair(0.46, scales=(0.8, 1.5))
     plan = plan_handshake(left, right)
     assert abs(plan.shake[0]) > 0.005  # the elbow line tilts, so the shake leans
     path = ShakePath(plan.contact, plan.shake, 1, 2.0)
@@ -236,11 +236,18 @@ def test_pitched_shake_fingers_point_away_from_the_base_when_the_shake_leans() -
 
 
 def test_an_infeasible_pair_says_which_check_failed() -> None:
-    """The planner's refusal counts the candidates by the first check each failed."""
-    (bad,) = plan_batch([facing_pair(0.67)])
-    assert isinstance(bad, Exception)
-    msg = str(bad)
-    assert "candidate points" in msg and "the shake leaves the reach margin" in msg
+    """The planner's refusal counts the candidates by the first check each failed: 0.67 m
+    apart the shake leaves the reach margin; an arm of scale 0.6 facing one of 1.5 would need
+    its lift faster than its speed limit to shake 35 % of their elbow distance at 2 Hz, and
+    at 1 Hz it can."""
+    (far,) = plan_batch([facing_pair(0.67)])
+    assert isinstance(far, Exception)
+    assert "candidate points" in str(far) and "the shake leaves the reach margin" in str(far)
+    mixed = facing_pair(0.42, scales=(0.6, 1.5))
+    (fast,) = plan_batch([mixed])
+    assert isinstance(fast, Exception) and "faster than its speed limit" in str(fast)
+    (slow,) = plan_batch([mixed], shake_hz=1.0)
+    assert not isinstance(slow, Exception)
 
 
 def test_new_parameters_are_checked() -> None:
@@ -252,24 +259,31 @@ def test_new_parameters_are_checked() -> None:
 
 
 # --- the range grid ---------------------------------------------------------------------------
-#: Separations at both ends of the range, scale pairs within 0.6-1.5 (bases apart in proportion),
-#: a base 0.1 m higher or lower, turned by +-30 deg, and a mix.
+#: Separations at both ends of the range and where a joint limit sets the contact's pitch (0.27,
+#: 0.28 m), scale pairs within 0.6-1.5 (bases apart in proportion; a 0.6 arm facing one of 1.2
+#: or more cannot shake fast enough, see test_an_infeasible_pair_says_which_check_failed), a base
+#: 0.1 m higher or lower, turned by +-30 deg, and a mix.
 RANGE = [
     {"separation": 0.25}, {"separation": 0.27}, {"separation": 0.28}, {"separation": 0.65},
-    {"left_scale": 0.6, "right_scale": 1.5, "separation": 0.42},
-    {"left_scale": 1.5, "right_scale": 0.6, "separation": 0.42},
+    {"left_scale": 0.6, "right_scale": 1.0, "separation": 0.32},
+    {"left_scale": 1.0, "right_scale": 0.6, "separation": 0.32},
+    {"left_scale": 0.8, "right_scale": 1.5, "separation": 0.46},
+    {"left_scale": 1.5, "right_scale": 0.8, "separation": 0.46},
     {"left_scale": 0.6, "right_scale": 0.6, "separation": 0.24},
     {"left_scale": 1.5, "right_scale": 1.5, "separation": 0.60},
     {"right_height": -0.1}, {"right_height": 0.1},
     {"right_yaw_deg": -30.0}, {"right_yaw_deg": 30.0},
     {"right_height": 0.1, "right_yaw_deg": 30.0, "left_scale": 0.8},
 ]
-#: Where the jt controller's 3 iterations per frame keep up (see the README for its range).
+#: The same range for the default controller, jt (its three iterations per frame keep up).
 JT_RANGE = [
     {"separation": 0.25}, {"separation": 0.27}, {"separation": 0.28}, {"separation": 0.29},
     {"separation": 0.36}, {"separation": 0.56}, {"separation": 0.65},
     {"left_scale": 0.8, "right_scale": 1.2},
-    {"left_scale": 0.6, "right_scale": 1.5, "separation": 0.42},
+    {"left_scale": 0.6, "right_scale": 1.0, "separation": 0.32},
+    {"left_scale": 0.8, "right_scale": 1.5, "separation": 0.46},
+    {"left_scale": 0.6, "right_scale": 0.6, "separation": 0.24},
+    {"left_scale": 1.5, "right_scale": 1.5, "separation": 0.60},
     {"right_height": -0.1}, {"right_height": 0.1},
     {"right_yaw_deg": -30.0}, {"right_yaw_deg": 30.0},
     {"right_height": 0.1, "right_yaw_deg": 30.0, "left_scale": 0.8},

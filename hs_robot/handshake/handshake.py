@@ -184,7 +184,8 @@ class HandshakeInteraction(Interaction):
         left, right = (self.characters[n] for n in self.names)
         key = tuple((ch.name, ch.arm.description, ch.dominance) for ch in (left, right))
         if self._plan_cache is None or self._plan_cache[0] != key:
-            self._plan_cache = (key, plan_handshake(left, right, self.params))
+            self._plan_cache = (key, plan_handshake(left, right, self.params,
+                                                    shake_hz=self.timing.shake_hz))
         return self._plan_cache[1]
 
     # --- Interaction ----------------------------------------------------------------------------

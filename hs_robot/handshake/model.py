@@ -34,6 +34,8 @@ from hs_robot.handshake.character import Character
 
 FloatArray = npt.NDArray[np.float64]
 _Z = np.array([0.0, 0.0, 1.0])
+#: The shake frequency [Hz] a plan is checked for when none is given (HandshakeTiming's).
+DEFAULT_SHAKE_HZ = 2.0
 
 
 @dataclass(frozen=True)
@@ -245,6 +247,8 @@ def plan_handshake(
     right: Character,
     params: HandshakeParams | None = None,
     q_start: Mapping[str, npt.ArrayLike] | None = None,
+    *,
+    shake_hz: float = DEFAULT_SHAKE_HZ,
 ) -> HandshakePlan:
     """Choose the point of contact and the shake, or explain why there is none.
 
@@ -257,7 +261,8 @@ def plan_handshake(
     Raises:
         InteractionError: no candidate is reachable by both arms (the message says why).
     """
-    out = plan_batch([(left, right)], params, None if q_start is None else [q_start])[0]
+    out = plan_batch([(left, right)], params, None if q_start is None else [q_start],
+                     shake_hz=shake_hz)[0]
     if isinstance(out, InteractionError):
         raise out
     return out
@@ -298,9 +303,14 @@ _WHY = ("", "the hand cannot reach the contact inside the joint margins",
         "the fingers would pitch beyond max_contact_pitch at the contact",
         "the lowest point of the shake is out of the joints' reach",
         "the joints leave their margins along the shake",
-        "the shake leaves the reach margin", "the palm would touch the floor")
+        "the shake leaves the reach margin", "the palm would touch the floor",
+        "the shake needs a joint faster than its speed limit")
 (_OK, _CONTACT_REACH, _CONTACT_PALM, _CONTACT_PITCH, _SHAKE_LOW, _SHAKE_PATH, _SHAKE_REACH,
- _SHAKE_FLOOR) = range(len(_WHY))
+ _SHAKE_FLOOR, _SHAKE_SPEED) = range(len(_WHY))
+#: The planned shake may ask each joint for this fraction of its speed limit at most, so that
+#: the controllers keep room to correct: at 0.42 m with arms scaled 0.6 and 1.5 the small
+#: arm's plan asked lift and elbow for their limits and jt missed by up to 10 mm.
+_SPEED_FRACTION = 0.95
 #: Levels checked along the shake besides the lowest point (the wrist's parabola must keep the
 #: joints inside their margins everywhere between the ends).
 _CHECK_LEVELS = (0.5, -0.375, -0.25, -0.125, 0.125, 0.25, 0.375)
@@ -318,11 +328,12 @@ class _Arms(NamedTuple):
     palm: FloatArray  # (k, 2) half palm length and half palm width [m]
     home: FloatArray  # (k, n) [rad]
     group: npt.NDArray[np.intp]  # (k,) index into the unmounted arm models
+    speed: FloatArray  # (k, n) joint speed limits [rad/s]
 
     def take(self, rows: npt.NDArray[np.intp]) -> _Arms:
         return _Arms(self.base[rows], self.cs[rows], self.scale[rows], self.shoulder[rows],
                      self.reach[rows], self.half[rows], self.palm[rows], self.home[rows],
-                     self.group[rows])
+                     self.group[rows], self.speed[rows])
 
     @staticmethod
     def concat(parts: Sequence[_Arms]) -> _Arms:
@@ -398,6 +409,7 @@ def _arms(chs: Sequence[Character], models: list[ArmModel], margin: float) -> _A
                       ).reshape(-1, 2),
         home=np.array([c.arm.home for c in chs]).reshape(len(chs), -1),
         group=np.array(group, dtype=np.intp),
+        speed=np.array([c.arm.max_speed for c in chs]).reshape(len(chs), -1),
     )
 
 
@@ -439,6 +451,8 @@ def plan_batch(
     pairs: Sequence[tuple[Character, Character]],
     params: HandshakeParams | None = None,
     q_start: Sequence[Mapping[str, npt.ArrayLike] | None] | None = None,
+    *,
+    shake_hz: float = DEFAULT_SHAKE_HZ,
 ) -> list[HandshakePlan | InteractionError]:
     """:func:`plan_handshake` for many pairs at once, vectorised: the planner's one path.
 
@@ -508,7 +522,7 @@ def plan_batch(
             continue
         idx = np.array(idx_l, dtype=np.intp)
         found, why = _first_feasible(pairs, sides, models, idx, np.array(ws_l),
-                                     np.array(dz_l), p)
+                                     np.array(dz_l), p, shake_hz)
         np.add.at(failed, (idx, why), 1)
         for k, plan in found:
             if results[k] is None:
@@ -545,7 +559,7 @@ class _Shake(NamedTuple):
 
 def _first_feasible(pairs: Sequence[tuple[Character, Character]], sides: tuple[_Arms, _Arms],
                     models: list[ArmModel], idx: npt.NDArray[np.intp], ws: FloatArray,
-                    dz: FloatArray, p: HandshakeParams
+                    dz: FloatArray, p: HandshakeParams, shake_hz: float
                     ) -> tuple[list[tuple[int, HandshakePlan]], npt.NDArray[np.intp]]:
     """Judge candidate rows (pair ``idx``, weight ``ws``, height shift ``dz``); the feasible
     ones as plans, each pair's in its candidate order, and per row the first check it failed
@@ -566,7 +580,7 @@ def _first_feasible(pairs: Sequence[tuple[Character, Character]], sides: tuple[_
         return [], why
     rows2 = np.concatenate([sel, sel + k])
     sh = _solve_shake(both.take(rows2), models, (anchor[rows2], normal[rows2], level[rows2]),
-                      q[rows2], pitch[rows2], p)
+                      q[rows2], pitch[rows2], p, shake_hz)
     ok[sel] = sh.ok
     why[sel] = sh.why
     m = sel.size
@@ -638,7 +652,7 @@ def _contact_pose(arms: _Arms, models: list[ArmModel],
 
 def _solve_shake(arms: _Arms, models: list[ArmModel],
                  grips: tuple[FloatArray, FloatArray, FloatArray], q_contact: FloatArray,
-                 contact_pitch: FloatArray, p: HandshakeParams) -> _Shake:
+                 contact_pitch: FloatArray, p: HandshakeParams, shake_hz: float) -> _Shake:
     """The shake of m candidates (rows 0..m-1 left arms, m..2m-1 right arms, at their contact).
 
     1. The least-motion shake: from the elbows at the contact the shake vector s; the elbows
@@ -735,7 +749,10 @@ def _solve_shake(arms: _Arms, models: list[ArmModel],
                       (_SHAKE_REACH, sub.within_reach(hi, p.reach_margin)
                        & sub.within_reach(lo, p.reach_margin)),
                       (_SHAKE_FLOOR, lo[:, 2] - corner >= floor
-                       + p.floor_clearance * arms.scale[r2]))
+                       + p.floor_clearance * arms.scale[r2]),
+                      (_SHAKE_SPEED, _within_speed(
+                          levels, qx.reshape(nl, n2, -1), q_low[r2], q_contact[r2],
+                          shake_hz, _SPEED_FRACTION * sub.speed)))
             for code, passed in reversed(checks):  # the first failed check is kept
                 both_pass = passed[:sel.size] & passed[sel.size:]
                 out.why[sel[~both_pass]] = code
@@ -751,6 +768,32 @@ def _solve_shake(arms: _Arms, models: list[ArmModel],
     r2 = np.concatenate([sel, sel + m])
     if r2.size:
         out.elbows_low[r2] = _elbows(arms.take(r2), models, out.q_low[r2])
+    return out
+
+
+def _within_speed(levels: Sequence[float], q_levels: FloatArray, q_low: FloatArray,
+                  q_contact: FloatArray, shake_hz: float, limit: FloatArray
+                  ) -> npt.NDArray[np.bool_]:
+    """Whether the joints keep inside ``limit`` (k, n) [rad/s] along a shake at ``shake_hz``,
+    from their angles at the checked ``levels`` (q_levels (len(levels), k, n)), the lowest
+    point and the contact.
+
+    The path's level moves as half cosines (ShakePath): at level l its speed is at most
+    pi f sqrt(1 - 4 l^2) in the full strokes and pi f sqrt(1 - (1 - 4|l|)^2) in the quarter
+    strokes from and back to the contact; each joint's speed is its slope between neighbouring
+    levels times that speed at their middle.
+    """
+    lv = np.array([-0.5, 0.0, *levels])
+    qs = np.concatenate([q_low[None], q_contact[None], q_levels])
+    order = np.argsort(lv, kind="stable")
+    lv, qs = lv[order], qs[order]
+    dl = np.diff(lv)
+    mid = 0.5 * (lv[1:] + lv[:-1])
+    rate = math.pi * shake_hz * np.maximum(
+        np.sqrt(np.clip(1.0 - 4.0 * mid * mid, 0.0, None)),
+        np.sqrt(np.clip(1.0 - (1.0 - 4.0 * np.abs(mid)) ** 2, 0.0, None)))
+    speed = np.abs(np.diff(qs, axis=0)) / dl[:, None, None] * rate[:, None, None]
+    out: npt.NDArray[np.bool_] = np.all(speed <= limit[None], axis=(0, 2))
     return out
 
 
