@@ -184,7 +184,8 @@ class HandshakeInteraction(Interaction):
         left, right = (self.characters[n] for n in self.names)
         key = tuple((ch.name, ch.arm.description, ch.dominance) for ch in (left, right))
         if self._plan_cache is None or self._plan_cache[0] != key:
-            self._plan_cache = (key, plan_handshake(left, right, self.params))
+            self._plan_cache = (key, plan_handshake(left, right, self.params,
+                                                    shake_hz=self.timing.shake_hz))
         return self._plan_cache[1]
 
     # --- Interaction ----------------------------------------------------------------------------
@@ -363,7 +364,8 @@ class HandshakeInteraction(Interaction):
         tgt = grip_target(p.character.arm, path.contact)
         assert tgt.normal is not None and tgt.finger is not None
         return PitchedShake(path, tgt.normal, tgt.finger, plan.shake_pitch[p.name],
-                            offset=tgt.position - path.contact)
+                            offset=tgt.position - path.contact,
+                            base=p.character.arm.base_position)
 
     def _to_neutral(self, p: _Participant, duration: float, label: str) -> PartialAnimation:
         start, orient = self._current(p)
