@@ -289,3 +289,17 @@ def test_ctrl_c_stops_the_sweep_and_leaves_the_point_for_resume(
     monkeypatch.setattr(MockBackend, "advance", real)
     again = run_sweep(spec, tmp_path, engine=LocalEngine(1), quiet=True, resume=True)
     assert (again["computed"], again["points"], again["shook"]) == (2, 3, 3)
+
+
+def test_feasibility_only_plans_at_each_points_shake_frequency() -> None:
+    """A pair too fast to shake at 2 Hz (scale 0.6 facing 1.5) is feasible at 1 Hz in a
+    feasibility-only sweep: each point is planned at its own ``shake_hz``."""
+    from hs_robot.sweep.point import feasibility_points
+
+    spec = SweepSpec(axes=(parse_param("shake_hz=1,2"), parse_param("left_scale=0.6"),
+                           parse_param("right_scale=1.5"), parse_param("separation=0.42")),
+                     feasibility_only=True)
+    rows = feasibility_points(spec, list(spec.points()))
+    by = {r["shake_hz"]: r for r in rows}
+    assert by[1.0]["feasible"] and not by[2.0]["feasible"]
+    assert "faster than its speed limit" in by[2.0]["reason"]

@@ -219,14 +219,21 @@ def feasibility_points(spec: SweepSpec, points: Sequence[SweepPoint]) -> list[Ro
 
     Can both arms reach a contact with room for the shake? Nothing runs.
     """
-    from hs_robot.handshake.model import plan_batch
+    from hs_robot.handshake.model import HandshakePlan, plan_batch
 
     t0 = time.perf_counter()
     rows = [base_row(spec, p) for p in points]
+    # One batch per shake frequency: the planner checks the joints' speed along the shake.
+    by_hz: dict[float, list[int]] = {}
     pairs = []
-    for p in points:
-        pairs.append(spec.settings(p).characters())
-    plans = plan_batch(pairs)
+    for i, p in enumerate(points):
+        settings = spec.settings(p)
+        pairs.append(settings.characters())
+        by_hz.setdefault(float(settings.shake_hz), []).append(i)
+    plans: list[HandshakePlan | InteractionError] = [InteractionError("not planned")] * len(points)
+    for hz, idx in by_hz.items():
+        for i, plan in zip(idx, plan_batch([pairs[i] for i in idx], shake_hz=hz)):
+            plans[i] = plan
     share = (time.perf_counter() - t0) / max(len(points), 1)
     for row, plan in zip(rows, plans):
         if isinstance(plan, InteractionError):
