@@ -131,14 +131,17 @@ def test_the_partner_follows_a_frequency_change_mid_shake() -> None:
 
 def test_the_partner_settles_releases_and_retreats() -> None:
     """As the shake decays the partner settles; when the person opens the grip the partner's
-    grip opens and it returns to neutral in about the human return time."""
+    grip opens (and rests closed again on the way back) and it returns to neutral in about the
+    human return time."""
     run = _run(STEADY)
     rec = run.recording
     modes = list(rec["hil/partner_mode"])
     assert "settled" in modes
     assert modes.index("settled") < modes.index("release") < modes.index("retreat")
     grip = rec["hil/grip"]
-    assert float(np.max(grip)) == pytest.approx(1.0) and float(grip[-1]) == pytest.approx(0.0)
+    release = np.asarray(modes) == "release"
+    assert float(np.max(grip)) == pytest.approx(1.0) and float(grip[release][-1]) == 0.0
+    assert float(grip[-1]) == pytest.approx(1.0)  # at rest
     pa = run.report["partner"]
     assert 0.7 <= pa["t_neutral_s"] - pa["t_release_s"] <= 1.3
     hand, home = rec["right/hand_m"][-1], rec["right/hand_m"][0]

@@ -167,6 +167,16 @@ def person_summary(r: dict[str, Any]) -> str:
         f"{r['limit_violations']}; operator held {op['held_frames']} frames"
         + ("" if op["lost"] is None else f"; operator lost at {op['lost']['t_s']:.2f} s"),
     ]
+    grip = r.get("grip") or {}
+    arms = grip.get("arms") or {}
+    if arms:
+        cells = [f"{name} {_fmt((g.get('force_n') or {}).get('median'))} (target "
+                 f"{_fmt(g.get('force_target_n'))})" for name, g in arms.items()]
+        extra = ""
+        if grip.get("contact_fraction") is not None:
+            extra = (f"; contact {_fmt(grip['contact_fraction'])} of the shake, slip "
+                     f"{_fmt(grip.get('slip_mm'))} mm")
+        lines.append("  grip force [N]: " + ", ".join(cells) + extra)
     for name, phases in r["phases"].items():
         lines.append(f"  {name:>5}: " + " → ".join(f"{p['state']}@{p['t_start_s']:.2f}s"
                                                     for p in phases))

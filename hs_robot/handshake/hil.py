@@ -7,9 +7,9 @@ arm) and a :class:`~hs_robot.handshake.partner.ResponsivePartner` joined to one
 the initiator, observed from what the arm does rather than played: N1 until the hand comes
 forward toward the partner (:mod:`hs_robot.handshake.approach`), which is its invitation (D);
 A1 once accepted, until the hand is within the contact distance of the partner's published
-point of contact (both arrive at the grip gate: S1 and S2 on one frame); R1 when the partner
-lets go; N1 when it is back in neutral. Each frame runs in the same three passes as the
-procedural handshake: publish and arrive, decide, target.
+point of contact (both arrive at the grip gate) and the grasp is over (S1 and S2 on one
+frame); R1 when the partner lets go; N1 when it is back in neutral. Each frame runs in the same
+three passes as the procedural handshake: publish and arrive, decide, target.
 
 :class:`HilSource` is the frame runner's command source: the operator's arm through its
 teleoperation source (:class:`~hs_robot.handshake.operator.OperatorArm`), the partner through its
@@ -46,6 +46,7 @@ from hs_robot.handshake.partner import (
     PartnerConfig,
     PartnerStep,
     ResponsivePartner,
+    no_load_speeds,
 )
 from hs_robot.handshake.phases import SHAKE_PHASES, Phase, PhaseMachine
 from hs_robot.loop import Command, CommandSource, Extras, Frame
@@ -60,6 +61,9 @@ _NO_TAGS: frozenset[str] = frozenset()
 REFUSED_LINGER_S = 5.0
 #: Synthetic input over and no handshake under way: end the run after this much more [s].
 IDLE_GRACE_S = 1.0
+#: Synthetic input over and the handshake still under way this much later [s]: the partner
+#: never let go; end the run (aborted) rather than hold for ever.
+STUCK_GRACE_S = 10.0
 
 
 class PersonHandshake:
@@ -107,6 +111,11 @@ class PersonHandshake:
     def done(self) -> bool:
         return self.finished
 
+    @property
+    def in_contact(self) -> bool:
+        """True from the contact on (the grasp), until the partner lets go."""
+        return self.partner.t_grasp is not None and self.partner.phase is not Phase.R2
+
     def update(self, t: float, q: Mapping[str, FloatArray], operator: OperatorFrame
                ) -> PartnerStep:
         """One frame: the measured poses [rad] and the operator's arm; the partner's step."""
@@ -132,6 +141,8 @@ class PersonHandshake:
         # Pass 2: transitions (the person's first: an invitation is answered on its frame).
         self._decide(t, operator)
         partner.decide(t)
+        if self.fsm.state is Phase.A1 and partner.phase is Phase.S2:
+            self.fsm.go(Phase.S1, t)  # the grasp is over: both shake from this frame
         # Pass 3: the partner's target.
         return partner.target(t)
 
@@ -175,12 +186,7 @@ class PersonHandshake:
                 self.t_refused = t
             elif inv.state is InvitationState.ACCEPTED:
                 self.fsm.go(Phase.A1, t)
-        elif ph is Phase.A1:
-            if arb.gate_open(name, GATE_GRIP):
-                self.fsm.go(Phase.S1, t)
-            elif partner.phase is Phase.R2:
-                self.fsm.go(Phase.R1, t)
-        elif ph in SHAKE_PHASES:
+        elif ph is Phase.A1 or ph in SHAKE_PHASES:
             if partner.phase is Phase.R2:
                 self.fsm.go(Phase.R1, t)
         elif ph is Phase.R1 and partner.finished:
@@ -207,16 +213,6 @@ class PersonHandshake:
         return {"outcome": self.outcome, "t_invite_s": self.t_invite,
                 "approach_peak_speed_mps": self.reader.peak_speed_mps,
                 "partner": self.partner.summary()}
-
-
-def no_load_speeds(arm: ArmModel) -> FloatArray:
-    """(n,) each joint servo's no-load speed [rad/s] (the twin's servo data,
-    ``sim/actuators.toml``: ROBOTIS e-manual figures).
-    """
-    from hs_robot.sim.actuators import TwinConfig
-
-    twin = TwinConfig.default()
-    return np.array([twin.servo_for(j).no_load_speed for j in arm.joint_names])
 
 
 class HilSource(CommandSource):
@@ -269,6 +265,7 @@ class HilSource(CommandSource):
         if op_arm.error is not None and not hs.engaged:
             # Lost with no handshake under way, or after the partner's slow retreat.
             raise op_arm.error
+        op_arm.feel(hs.in_contact)  # a synthetic person closes its hand on the partner's
         op = op_arm.step(frame)
         if op_arm.error is not None and not hs.engaged:
             raise op_arm.error
@@ -295,10 +292,13 @@ class HilSource(CommandSource):
         ex["hil/input_age_s"] = op.input_age_s
         if self._finished(t):
             self._ended = True
+        grips = {partner_name: step.grip_command}
+        if op.grip_command is not None:  # else the person's gripper keeps its last command
+            grips[op_name] = op.grip_command
         return Command({op_name: q_op, partner_name: q_p},
                        {op_name: op.hand_target, partner_name: step.target.position},
                        hs.phase_labels(), {op_name: op.step_us, partner_name: partner_us},
-                       hs.tags)
+                       hs.tags, grips)
 
     def _finished(self, t: float) -> bool:
         hs = self.handshake
@@ -309,7 +309,13 @@ class HilSource(CommandSource):
         if hs.done:
             return True
         end = self.operator.input_duration_s
-        return math.isfinite(end) and t > end + IDLE_GRACE_S and not hs.engaged
+        if not math.isfinite(end):
+            return False
+        if hs.engaged and t > end + STUCK_GRACE_S:
+            log.warning("the person's input ended %.1f s ago and the partner has not let go: "
+                        "ending the run", t - end)
+            return True
+        return t > end + IDLE_GRACE_S and not hs.engaged
 
     def sent(self, frame: Frame, sent: Mapping[str, FloatArray], sent_ns: int) -> None:
         prev = self._last_sent.get(self.partner_name)
@@ -323,4 +329,5 @@ class HilSource(CommandSource):
         return {**self.operator.extras(), **self._extras}
 
 
-__all__ = ["IDLE_GRACE_S", "REFUSED_LINGER_S", "HilSource", "PersonHandshake", "no_load_speeds"]
+__all__ = ["IDLE_GRACE_S", "REFUSED_LINGER_S", "STUCK_GRACE_S", "HilSource", "PersonHandshake",
+           "no_load_speeds"]

@@ -31,6 +31,7 @@ from hs_robot.controllers import make_controller
 from hs_robot.errors import ConfigError
 from hs_robot.hal import Hal, SafeStopResult, make_backend
 from hs_robot.handshake.character import Character
+from hs_robot.handshake.grip import grip_summary
 from hs_robot.handshake.hil import HilSource, PersonHandshake, no_load_speeds
 from hs_robot.handshake.metrics import quantiles, shake_errors_mm, side_view_angles_deg
 from hs_robot.handshake.model import plan_handshake
@@ -235,7 +236,7 @@ def run_person_handshake(
             settings, person, neutral_reach(left, right, person.name))
         stack.enter_context(op)
         teleop = TeleopSource(op, follower, person.name, tsettings.teleop_config(), clock=clock)
-        op_arm = OperatorArm(teleop, person.arm, cfg.dt, pcfg.lag)
+        op_arm = OperatorArm(teleop, person.arm, cfg.dt, pcfg.lag, grip_n=person.grip_n)
         handshake = PersonHandshake(person, partner, plan, cfg.dt, pcfg)
         source = HilSource(op_arm, handshake, controller, arms, speed_cap=cap,
                            duration_s=settings.duration_s)
@@ -386,9 +387,23 @@ def build_report(settings: PersonSettings, characters: tuple[Character, Characte
         "safe_stop": None if hal.safe_stop_result is None else hal.safe_stop_result.as_dict(),
         "python": platform.python_version(),
     }
+    report["grip"] = grip_summary(rec, (left.name, right.name))
     for key, value in extras.items():
-        report.setdefault(key, value)
+        if key == "grip" and isinstance(value, Mapping):  # the twin's contacts refine it
+            report["grip"] = _merged(report["grip"], value)
+        else:
+            report.setdefault(key, value)
     out: dict[str, Any] = _finite(report)
+    return out
+
+
+def _merged(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` updated with ``extra``, tables merged key by key."""
+    out = dict(base)
+    for key, value in extra.items():
+        old = out.get(key)
+        out[key] = (_merged(old, value) if isinstance(old, Mapping) and isinstance(value, Mapping)
+                    else value)
     return out
 
 

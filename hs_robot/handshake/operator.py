@@ -17,7 +17,12 @@ as it does between two procedural characters (:mod:`hs_robot.handshake.hil`).
   watchdog holds, the clutch is open) or *lost* (the watchdog's stop time passed, or the
   operator source failed: a leader that stops answering), the person's grip, and the input
   latency: how long ago the person did what the arm shows now (the input's age, from its time
-  stamp, plus the follower's measured lag behind its targets).
+  stamp, plus the follower's measured lag behind its targets). The person's gripper follows
+  their grip (a leader's trigger, a pose's closure) through the teleoperation path to the HAL,
+  squeezing with at most the person's character's grip force (``grip_n``).
+- :class:`GraspsOnContact`: the synthetic person feels the partner's hand. Its hand stays open
+  until contact, closes over the human grasp time on contact, and opens when the person lets go
+  (the pattern's release, before its withdrawal).
 
 A synthetic person with an input delay (``delay_ms``, a camera-driven pose) stamps its commands
 with the instant the person was where the command says (the capture time), as a camera that
@@ -36,8 +41,10 @@ import numpy.typing as npt
 
 from hs_robot.arm import ArmModel
 from hs_robot.errors import ConfigError, HsRobotError
+from hs_robot.hal.gripper import GripCommand
 from hs_robot.handshake.partner import LIVE, LOST, STALE
 from hs_robot.loop import Command, Frame
+from hs_robot.paths import min_jerk
 from hs_robot.sync.lag import LagConfig, LagEstimator
 from hs_robot.teleop.command import OperatorCommand, OperatorSource
 from hs_robot.teleop.engage import EngageRefusedError
@@ -194,6 +201,66 @@ class Stalling(OperatorSource):
         return {**self.inner.stats(), "stall_at_s": self.stall_at_s, "withheld": self.withheld}
 
 
+class GraspsOnContact(OperatorSource):
+    """A synthetic person who feels the partner's hand: its grip closes on contact.
+
+    The wrapped source's grip is a timeline (the pattern closes its grip after its reach,
+    whether a hand is there or not). A person closes their hand when they feel the other's:
+    this keeps the grip open (closure 0) until :meth:`touch` says the hands are in contact,
+    then closes it over ``grasp_s`` (minimum jerk). Once the person's own grip has closed and
+    opens again (the pattern's release, before it withdraws), the grip follows it open.
+
+    Args:
+        inner: the synthetic person's source (its commands carry a grip).
+        grasp_s: how long the hand takes to close on contact [s].
+    """
+
+    def __init__(self, inner: OperatorSource, grasp_s: float) -> None:
+        self.inner = inner
+        self.kind = inner.kind
+        self.grasp_s = grasp_s
+        self._touching = False
+        self._t_contact: float | None = None
+        self._own_closed = False  # the pattern's own grip has closed (so an opening is a release)
+
+    def touch(self, touching: bool) -> None:
+        """Whether the hands are in contact now (the first contact starts the grasp)."""
+        self._touching = touching
+
+    @property
+    def t_contact(self) -> float | None:
+        """When the person felt the contact, on the source's clock [s] (None: not yet)."""
+        return self._t_contact
+
+    def poll(self, now: float) -> OperatorCommand | None:
+        cmd = self.inner.poll(now)
+        if self._touching and self._t_contact is None:
+            self._t_contact = now
+        if cmd is None or cmd.grip is None:
+            return cmd
+        own = cmd.grip
+        self._own_closed = self._own_closed or own >= 1.0 - 1e-9
+        grip = 0.0
+        if self._t_contact is not None:
+            grip = min_jerk(max(now - self._t_contact, 0.0) / self.grasp_s)
+            if self._own_closed:
+                grip = min(grip, own)
+        grip = min(max(grip, 0.0), 1.0)  # min_jerk may overshoot by an ulp
+        return OperatorCommand(seq=cmd.seq, t=cmd.t, engaged=cmd.engaged, joints=cmd.joints,
+                               position=cmd.position, palm_normal=cmd.palm_normal,
+                               orientation=cmd.orientation, grip=grip)
+
+    @property
+    def duration_s(self) -> float:
+        return self.inner.duration_s
+
+    def close(self) -> None:
+        self.inner.close()
+
+    def stats(self) -> dict[str, Any]:
+        return {**self.inner.stats(), "t_contact_s": self._t_contact}
+
+
 def synthetic_source(spec: OperatorSpec, reach: npt.ArrayLike | None = None) -> OperatorSource:
     """The synthetic person of ``spec`` as an operator source (in-process, no network).
 
@@ -205,7 +272,7 @@ def synthetic_source(spec: OperatorSpec, reach: npt.ArrayLike | None = None) -> 
     """
     from dataclasses import replace
 
-    from hs_robot.teleop.patterns import HumanShake, parse_pattern
+    from hs_robot.teleop.patterns import HUMAN_GRASP_S, HumanShake, parse_pattern
     from hs_robot.teleop.synthetic import PatternSource
 
     if spec.pattern is None:
@@ -225,6 +292,8 @@ def synthetic_source(spec: OperatorSpec, reach: npt.ArrayLike | None = None) -> 
         src = CaptureStamped(src, pattern.delay_ms * 1e-3)
     if spec.stall_at_s is not None:
         src = Stalling(src, spec.stall_at_s)
+    if isinstance(pattern, HumanShake):
+        src = GraspsOnContact(src, HUMAN_GRASP_S)
     return src
 
 
@@ -245,6 +314,8 @@ class OperatorFrame(NamedTuple):
             (not following yet: no input, or the engage slew runs).
         hand_target: (3,) where the person asks the hand to be [m] (NaN while holding).
         grip: the person's grip closure, or None.
+        grip_command: the person's gripper command (their closure on the arm's gripper, with
+            the person's grip force as its target), or None: the gripper keeps its last.
         input_latency_s: how long ago the person did what the arm shows now [s]: the input's
             age plus the follower's measured lag.
         input_age_s: the input's age [s] (now minus its time stamp; NaN without input).
@@ -256,6 +327,7 @@ class OperatorFrame(NamedTuple):
     status: str
     hand_target: FloatArray
     grip: float | None
+    grip_command: GripCommand | None
     input_latency_s: float
     input_age_s: float
     step_us: float
@@ -269,11 +341,14 @@ class OperatorArm:
         arm: the arm's model (its measured hand is computed from it).
         dt: the frame period [s].
         lag: the follower-lag measurement's settings.
+        grip_n: the force target of the person's gripper [N] (the character's ``grip_n``);
+            None: the backend's own squeeze limit.
     """
 
     def __init__(self, teleop: TeleopSource, arm: ArmModel, dt: float,
-                 lag: LagConfig | None = None) -> None:
+                 lag: LagConfig | None = None, grip_n: float | None = None) -> None:
         self.teleop = teleop
+        self.grip_n = grip_n
         self.name = teleop.arm_name
         self.arm = arm
         self.lag = LagEstimator(dt, LagConfig(**{**vars(lag or LagConfig()), "initial_s": dt}))
@@ -286,6 +361,13 @@ class OperatorArm:
     @property
     def lost(self) -> bool:
         return self.error is not None
+
+    def feel(self, touching: bool) -> None:
+        """Tell a synthetic person whether the hands are in contact (others feel it
+        themselves)."""
+        source = self.teleop.operator
+        if isinstance(source, GraspsOnContact):
+            source.touch(touching)
 
     @property
     def input_duration_s(self) -> float:
@@ -304,7 +386,7 @@ class OperatorArm:
             self.lost_frames += 1
             self._extras = {}
             self._last_target = None
-            return OperatorFrame(None, "lost", LOST, _NAN3, None, math.nan, math.nan,
+            return OperatorFrame(None, "lost", LOST, _NAN3, None, None, math.nan, math.nan,
                                  (time.perf_counter_ns() - s0) / 1e3)
         try:
             out = self.teleop.step(frame)
@@ -317,12 +399,17 @@ class OperatorArm:
             self.lost_frames += 1
             self._extras = {}
             self._last_target = None
-            return OperatorFrame(None, "lost", LOST, _NAN3, None, math.nan, math.nan,
+            return OperatorFrame(None, "lost", LOST, _NAN3, None, None, math.nan, math.nan,
                                  (time.perf_counter_ns() - s0) / 1e3)
         state = self.teleop.state
         ex = dict(self.teleop.extras(frame))
         self._extras = ex
         q = out.q[self.name] if isinstance(out, Command) else None
+        grip_cmd = None
+        if isinstance(out, Command) and out.grip is not None and self.name in out.grip:
+            g = out.grip[self.name]
+            grip_cmd = GripCommand(g.position_rad, self.grip_n if g.force_n is None
+                                   else g.force_n)
         target = np.asarray(ex.get("operator/hand_target_m", _NAN3), dtype=np.float64)
         self._last_target = target if q is not None else None
         if self._last_target is not None and np.all(np.isfinite(target)):
@@ -340,7 +427,7 @@ class OperatorArm:
         unix, _ = self.teleop.clock(frame)
         age = unix - _number(ex.get("operator/t"))  # NaN without input
         latency = (max(age, 0.0) if math.isfinite(age) else 0.0) + self.lag.lag_s
-        return OperatorFrame(q, state, status, target, grip, latency, age,
+        return OperatorFrame(q, state, status, target, grip, grip_cmd, latency, age,
                              (time.perf_counter_ns() - s0) / 1e3)
 
     def sent(self, frame: Frame, sent: dict[str, FloatArray], sent_ns: int) -> None:
@@ -357,6 +444,7 @@ class OperatorArm:
 __all__ = [
     "OPERATOR_KINDS",
     "CaptureStamped",
+    "GraspsOnContact",
     "OperatorArm",
     "OperatorFrame",
     "OperatorSpec",

@@ -16,9 +16,10 @@ paper's for the character that is invited (N2 -> A2 -> S2 -> R2 -> N2):
   person's hand ``H``, ``c = (1 - d) H + d P``, always inside its reach with room for the shake.
   The weight ``d`` is its *pull* (:func:`pull`): its dominance over the person's, 0 for a
   partner no more dominant than the person. Contact is made (the arbiter's grip gate) when its
-  palm is at ``c`` and the person's hand is
-  within ``contact_distance_m`` of it; without contact for ``contact_timeout_s`` it gives up and
-  retreats.
+  palm is at ``c`` and the person's hand is within ``contact_distance_m`` of it: the grippers
+  close on each other's hands while the hands hold for ``grasp_s`` (the grasp, as in the
+  procedural handshake), then the shake begins. Without contact for ``contact_timeout_s`` it
+  gives up and retreats.
 - **S2, shake.** An adaptive-frequency oscillator (:mod:`hs_robot.sync.oscillator`) learns the
   person's vertical hand motion from the contact on, started on the hand's last 0.6 s (the
   person may already be shaking); the partner's own shake is coupled
@@ -32,9 +33,12 @@ paper's for the character that is invited (N2 -> A2 -> S2 -> R2 -> N2):
   (no input for the watchdog's stop time, or the operator source failed), it holds for
   ``lost_hold_s``, then releases and retreats slowly (``lost_retreat_s``).
 
-Its grip closure (0 open .. 1 closed) closes over the human grasp time on contact, holds
-through the shake and opens on release; it is reported per frame (:attr:`PartnerStep.grip`)
-for a gripper channel.
+Its gripper follows the procedural handshake's rules, through the same
+:class:`~hs_robot.handshake.grip.GripSchedule`: closed at rest, open while it reaches, closed on
+contact with its character's grip-force target (``grip_n``), held through the shake (and while
+a lost operator is held), opened on release, and at rest again half-way back to neutral. Each
+frame's :attr:`PartnerStep.grip_command` is its gripper's command; near a person the jaw moves
+at no more than ``speed_fraction`` of the gripper servo's no-load speed, as the joints do.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -51,10 +55,12 @@ import numpy.typing as npt
 from hs_robot.config import check_float
 from hs_robot.controllers import HandTarget
 from hs_robot.errors import ConfigError
+from hs_robot.hal.gripper import GripCommand
 from hs_robot.handshake.animation import PartialAnimation, line
 from hs_robot.handshake.approach import ApproachConfig, ApproachReader
 from hs_robot.handshake.arbiter import Arbiter
 from hs_robot.handshake.character import Character
+from hs_robot.handshake.grip import OPENING, RELEASING, REST, SPEED_FRACTION, GripSchedule
 from hs_robot.handshake.model import HandshakePlan, grip_target
 from hs_robot.handshake.phases import Phase, PhaseMachine
 from hs_robot.handshake.reaction import Reaction, ReactionConfig
@@ -64,6 +70,9 @@ from hs_robot.sync.coupling import CouplingConfig, DominanceCoupling
 from hs_robot.sync.lag import LagConfig, LagEstimator
 from hs_robot.sync.oscillator import ASSIST_WINDOW_S, AdaptiveOscillator, OscillatorConfig
 
+if TYPE_CHECKING:
+    from hs_robot.arm import ArmModel
+
 SOURCE = "partner"
 FloatArray = npt.NDArray[np.float64]
 KIND = "handshake"
@@ -72,6 +81,8 @@ GATE_GRIP = "grip"
 SYNC_TARGETS = ("hand", "person")
 #: Operator statuses (published by the operator's character; see hs_robot.handshake.operator).
 LIVE, STALE, LOST = "live", "stale", "lost"
+#: A withdrawal: the person's hand further than it was within this long [s].
+WITHDRAW_WINDOW_S = 0.5
 _Z = np.array([0.0, 0.0, 1.0])
 _TWO_PI = 2.0 * math.pi
 
@@ -100,7 +111,9 @@ class PartnerConfig:
             [m], in (0, 0.2].
         arrive_m: its own hand counts as at the contact within this [m], in (0, 0.1].
         contact_timeout_s: no contact this long after accepting: give up [s], in (0, 60].
-        grasp_s: the grip closes over this after contact [s], in (0, 5] (human grasp).
+        grasp_s: after contact the hands hold this long while the grippers close, before the
+            shake [s], in [0, 5] (a jaw closing with a 2.5 N limit needs about 0.27 s on the
+            twin).
         onset_cycles: the shake grows over this many cycles after contact, in (0, 10].
         settle_fraction: the person's shake counts as decayed below this fraction of its
             peak amplitude, in (0, 1).
@@ -110,14 +123,16 @@ class PartnerConfig:
         release_grip: the person opening the grip below this closure (after it was closed)
             is a release, in [0, 1).
         withdraw_speed_mps, withdraw_m: the person's hand leaving the partner faster than this
-            [m/s], in (0, 5], and already this much further than it was lately (half a
-            second) [m], in (0, 0.5], is a withdrawal.
-        release_s: the grip opens over this [s], in (0, 5].
+            [m/s], in (0, 5], and already this much further than it was at its closest within
+            the last :data:`WITHDRAW_WINDOW_S` [m], in (0, 0.5], is a withdrawal.
+        release_s: on a release (not a withdrawal) the hand holds still this long while the
+            grip opens [s], in (0, 5].
         retreat_s: back to neutral in this [s], in (0, 10] (human return, 0.75 s).
         lost_hold_s: a lost operator: hold this long [s], in [0, 30].
         lost_retreat_s: then retreat this slowly [s], in (0, 30].
         speed_fraction: its joint speeds are capped at this fraction of each servo's no-load
-            speed near a person, in (0, 1]; None: the arm's own speed limits only.
+            speed near a person, in (0, 1], and its gripper moves no faster; None: the arm's
+            own speed limits only.
         approach: the thresholds that read the person's approach.
     """
 
@@ -165,8 +180,8 @@ class PartnerConfig:
         check_float(self.arrive_m, SOURCE, "arrive_m", lo=0.0, hi=0.1, lo_open=True)
         check_float(self.contact_timeout_s, SOURCE, "contact_timeout_s", lo=0.0, hi=60.0,
                     lo_open=True)
-        for name in ("grasp_s", "release_s"):
-            check_float(getattr(self, name), SOURCE, name, lo=0.0, hi=5.0, lo_open=True)
+        check_float(self.release_s, SOURCE, "release_s", lo=0.0, hi=5.0, lo_open=True)
+        check_float(self.grasp_s, SOURCE, "grasp_s", lo=0.0, hi=5.0)
         for name in ("onset_cycles", "fade_cycles"):
             check_float(getattr(self, name), SOURCE, name, lo=0.0, hi=10.0, lo_open=True)
         check_float(self.settle_fraction, SOURCE, "settle_fraction", lo=0.0, hi=1.0,
@@ -214,20 +229,56 @@ def openness(character: Character) -> float:
     return check_float(float(v), f"character {character.name}", "openness", lo=0.0, hi=1.0)
 
 
+def no_load_speeds(arm: ArmModel) -> FloatArray:
+    """Each joint servo's no-load speed [rad/s], shape (n,).
+
+    From the twin's servo data (``sim/actuators.toml``: ROBOTIS e-Manual figures).
+    """
+    from hs_robot.sim.actuators import TwinConfig
+
+    twin = TwinConfig.default()
+    return np.array([twin.servo_for(j).no_load_speed for j in arm.joint_names])
+
+
+def gripper_speed_fraction(arm: ArmModel, speed_fraction: float | None) -> float:
+    """The fraction of the gripper's speed limit the partner's jaw ramps at.
+
+    Args:
+        arm: the partner's arm.
+        speed_fraction: its speed cap near a person, a fraction of the servo's no-load speed
+            (None: none).
+
+    Returns:
+        The schedule's usual :data:`~hs_robot.handshake.grip.SPEED_FRACTION` of the arm's
+        gripper speed limit, or less so that the jaw moves at most ``speed_fraction`` of the
+        gripper servo's no-load speed.
+    """
+    if speed_fraction is None:
+        return SPEED_FRACTION
+    from hs_robot.sim.actuators import TwinConfig
+
+    g = arm.description.gripper
+    no_load = TwinConfig.default().servo_for(g.name).no_load_speed
+    return min(SPEED_FRACTION, speed_fraction * no_load / g.max_speed)
+
+
 class PartnerStep(NamedTuple):
     """The partner's frame.
 
     Attributes:
         target: its hand target.
-        grip: its grip closure, 0 (open) .. 1 (closed).
+        grip: its commanded grip closure, 0 (open) .. 1 (closed).
+        grip_command: its gripper's command (angle and force target).
         mode: what it is doing: ``neutral``, ``refused``, ``waiting`` (its reaction's dead
-            time), ``approach``, ``shake``, ``settled``, ``paused`` (the operator's input is
-            stale), ``hold`` (the operator is lost), ``release``, ``retreat``, ``done``.
+            time), ``approach``, ``grasp`` (the grippers close), ``shake``, ``settled``,
+            ``paused`` (the operator's input is stale), ``hold`` (the operator is lost),
+            ``release``, ``retreat``, ``done``.
         signals: per-frame figures for the recording (see :meth:`ResponsivePartner.signals`).
     """
 
     target: HandTarget
     grip: float
+    grip_command: GripCommand
     mode: str
     signals: Mapping[str, float]
 
@@ -272,6 +323,8 @@ class ResponsivePartner:
         self.oscillator = AdaptiveOscillator(cfg.oscillator)
         self.coupling = DominanceCoupling(self.pull, cfg.preferred_hz, own_amp, cfg.coupling)
         self.lag = LagEstimator(dt, LagConfig(**{**vars(cfg.lag), "initial_s": dt}))
+        self.gripper = GripSchedule(arm, speed_fraction=gripper_speed_fraction(
+            arm, cfg.speed_fraction))
         self.reaction = Reaction(self.neutral, cfg.reaction)  # filters the grip anchor
         self.watch = ApproachReader(arm.shoulder, cfg.approach, self.scale)
         self.pose: PoseView | None = None
@@ -282,6 +335,7 @@ class ResponsivePartner:
         self.contact: FloatArray = self.neutral.copy()
         self.contact_at_touch: FloatArray | None = None
         self.t_accept: float | None = None
+        self.t_grasp: float | None = None
         self.t_contact: float | None = None
         self.t_release: float | None = None
         self.t_lost: float | None = None
@@ -310,7 +364,8 @@ class ResponsivePartner:
         self._person_z_history: deque[float] = deque(
             maxlen=max(8, round(ASSIST_WINDOW_S / dt) + 1))
         self._distance = 0.0  # the person's hand from the partner's shoulder, horizontally [m]
-        self._distance_ref = 0.0
+        #: (t, distance) over the last WITHDRAW_WINDOW_S, to tell a withdrawal from a jiggle.
+        self._distances: deque[tuple[float, float]] = deque()
         self._signals: dict[str, float] = {}
         self.arbiter.join(self.name)
 
@@ -344,12 +399,11 @@ class ResponsivePartner:
             self.watch.update(t, self._person_contact)
             d = self.character.arm.shoulder - self._person_contact
             self._distance = math.hypot(float(d[0]), float(d[1]))
-            if self.fsm.state is not Phase.S2 or self.t_contact is None:
-                self._distance_ref = self._distance
-            else:  # where the hand has been lately (0.5 s)
-                self._distance_ref += min(1.0, self.dt / 0.5) * (self._distance
-                                                                 - self._distance_ref)
-        if self.fsm.state is Phase.S2 and self.oscillator.started:
+            window = self._distances
+            window.append((t, self._distance))
+            while window[0][0] < t - WITHDRAW_WINDOW_S - 1e-9:
+                window.popleft()
+        if self.t_grasp is not None and self.oscillator.started:
             # Learned from contact on: the approach's slow rise is not a shake.
             if live:
                 self.oscillator.update(float(other.hand[2]), self.dt)
@@ -387,6 +441,7 @@ class ResponsivePartner:
                 if accept:
                     self.t_accept = t
                     self.reaction.start(t)
+                    self.gripper.open(t)  # the hand opens as it starts to reach
                     self._orient_start = self._current_orientation()
                     self.fsm.go(Phase.A2, t)
                     self.mode = "waiting"
@@ -399,10 +454,13 @@ class ResponsivePartner:
             if self.t_lost is not None:
                 if t - self.t_lost >= cfg.lost_hold_s:
                     self._retreat(t, cfg.lost_retreat_s, "operator_lost",
-                                  release=ph is Phase.S2)
+                                  release=self.t_grasp is not None)
             elif ph is Phase.A2:
-                if arb.gate_open(self.name, GATE_GRIP):
-                    self._touch(t)
+                if self.t_grasp is None and arb.gate_open(self.name, GATE_GRIP):
+                    self._grasp(t)
+                if self.t_grasp is not None:
+                    if t >= self.t_grasp + cfg.grasp_s - 1e-9:
+                        self._touch(t)
                 elif self.t_accept is not None and t - self.t_accept >= cfg.contact_timeout_s:
                     self.outcome = "no_contact"
                     self._retreat(t, cfg.retreat_s, "no_contact", release=False)
@@ -417,6 +475,8 @@ class ResponsivePartner:
             self.fsm.go(Phase.N2, t)
             self.finished = True
             self.mode = "done"
+            if self.gripper.state != REST:
+                self.gripper.rest(t)
             arb.end(self.name, t)
 
     def _lose(self, t: float) -> None:
@@ -427,13 +487,19 @@ class ResponsivePartner:
             self.outcome = "operator_lost"
         self.mode = "hold"
 
+    def _grasp(self, t: float) -> None:
+        """Both hands have arrived: close on the person's hand and start learning its shake."""
+        self.t_grasp = t
+        self.gripper.close(t, self.character.grip_n)
+        if self._person_z_history:  # a shake may be under way: start from what it was doing
+            self.oscillator.start(list(self._person_z_history), self.dt)
+
     def _touch(self, t: float) -> None:
+        """The grasp is over: shake, from what the oscillator has learned."""
         self.fsm.go(Phase.S2, t)
         self.t_contact = t
         self.contact_at_touch = self.contact.copy()
         self.mode = "shake"
-        if self._person_z_history:  # a shake may be under way: start from what it was doing
-            self.oscillator.start(list(self._person_z_history), self.dt)
         st = self.oscillator.state
         horizon = self._prediction_horizon()
         self.coupling.reset(st.phase_at(horizon), st.mean_hz)
@@ -452,7 +518,7 @@ class ResponsivePartner:
             return None
         # Moving away from the partner, and already further than it was (a jiggle is neither).
         away = -self.watch.speed_mps
-        back = self._distance - self._distance_ref
+        back = self._distance - min(d for _, d in self._distances)
         if away >= cfg.withdraw_speed_mps * self.scale and back >= cfg.withdraw_m * self.scale:
             return "withdrawal"
         return None
@@ -471,6 +537,8 @@ class ResponsivePartner:
         self._t_anim = t + hold
         self._retreat_time = duration
         self.mode = "release" if hold > 0 else "retreat"
+        if release:
+            self.gripper.release(t)
 
     def _current_orientation(self) -> tuple[FloatArray, FloatArray]:
         if self.pose is None:
@@ -502,7 +570,7 @@ class ResponsivePartner:
                 if onset is None or t <= onset:
                     self.mode = "waiting"
                 else:
-                    self.mode = "approach"
+                    self.mode = "approach" if self.t_grasp is None else "grasp"
                 if self.t_lost is not None:
                     self.mode = "hold"
                 s = self._orientation_progress(t)
@@ -512,7 +580,8 @@ class ResponsivePartner:
                 tgt = HandTarget(pos, n / max(float(np.linalg.norm(n)), 1e-9), f)
             else:
                 tgt = HandTarget(pos, anchor.normal)  # shaking: the wrist pitches freely
-        self.grip = self._grip_at(t)
+        grip_cmd = self._grip_command(t)
+        self.grip = self.gripper.range.closure(grip_cmd.position_rad)
         self._last_target = np.array(tgt.position, dtype=np.float64)
         if self.pose is not None:  # this frame's target against this frame's measured hand
             x, y, z = self._last_target.tolist()
@@ -533,7 +602,7 @@ class ResponsivePartner:
         })
         for i, v in enumerate(self.contact.tolist()):
             sig[f"contact_{'xyz'[i]}_m"] = v
-        return PartnerStep(tgt, self.grip, self.mode, sig)
+        return PartnerStep(tgt, self.grip, grip_cmd, self.mode, sig)
 
     def _plan_contact(self) -> FloatArray:
         """The dominance-weighted contact, inside the partner's reach (with room to shake)."""
@@ -624,15 +693,14 @@ class ResponsivePartner:
         a = wn * (t - onset)
         return 1.0 - (1.0 + a) * math.exp(-a)
 
-    def _grip_at(self, t: float) -> float:
-        cfg = self.config
-        ph = self.fsm.state
-        if ph is Phase.S2 and self.t_contact is not None:
-            return min_jerk((t - self.t_contact) / cfg.grasp_s)
-        if ph is Phase.R2 and self.t_release is not None and self.t_contact is not None:
-            closed = min_jerk((self.t_release - self.t_contact) / cfg.grasp_s)
-            return closed * (1.0 - min_jerk((t - self.t_release) / cfg.release_s))
-        return 0.0
+    def _grip_command(self, t: float) -> GripCommand:
+        """The gripper's command now; half-way back to neutral the hands are apart: rest."""
+        g = self.gripper
+        if (self.fsm.state is Phase.R2 and self._anim is not None
+                and g.state in (OPENING, RELEASING)
+                and t - self._t_anim >= 0.5 * self._anim.duration):
+            g.rest(t)
+        return g.command(t)
 
     # --- report -------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
@@ -650,6 +718,7 @@ class ResponsivePartner:
             else self.contact_at_touch.tolist(),
             "t_accept_s": self.t_accept,
             "t_onset_s": self.reaction.t_onset,
+            "t_grasp_s": self.t_grasp,
             "t_contact_s": self.t_contact,
             "t_release_s": self.t_release,
             "t_lost_s": self.t_lost,
@@ -676,6 +745,8 @@ __all__ = [
     "PartnerConfig",
     "PartnerStep",
     "ResponsivePartner",
+    "gripper_speed_fraction",
+    "no_load_speeds",
     "openness",
     "pull",
 ]
