@@ -19,11 +19,11 @@ import pytest
 from hs_robot.cli import main
 from hs_robot.errors import ConfigError
 from hs_robot.hal.mock import MockBackend
-from hs_robot.handshake.hil_run import PersonRun, PersonSettings, run_person_handshake
-from hs_robot.handshake.operator import parse_operator
-from hs_robot.handshake.partner import PartnerConfig, pull
+from hs_robot.handshake.person.operator import parse_operator
+from hs_robot.handshake.person.partner import PartnerConfig, pull
+from hs_robot.handshake.person.run import PersonRun, PersonSettings, run_person_handshake
+from hs_robot.handshake.person.synchrony import KEYS
 from hs_robot.handshake.run import HandshakeSettings
-from hs_robot.handshake.synchrony import KEYS
 from hs_robot.sync.phase import analytic
 from hs_robot.teleop.patterns import HumanShake
 

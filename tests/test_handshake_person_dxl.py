@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from hs_robot.dynamixel.emulator import Emulator
-from hs_robot.handshake.hil_run import PersonSettings, run_person_handshake
+from hs_robot.handshake.person.run import PersonSettings, run_person_handshake
 from hs_robot.handshake.run import HandshakeSettings
 from hs_robot.resources import firmware_config_dir
 from hs_robot.teleop.engage import EngageConfig

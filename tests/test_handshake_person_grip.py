@@ -15,7 +15,7 @@ import pytest
 from hs_robot.arm import ArmModel
 from hs_robot.hal.gripper import GripRange
 from hs_robot.handshake.character import facing_pair
-from hs_robot.handshake.hil_run import (
+from hs_robot.handshake.person.run import (
     PersonRun,
     PersonSettings,
     neutral_reach,

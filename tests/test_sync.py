@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from hs_robot.errors import ConfigError
-from hs_robot.handshake.approach import ApproachConfig, ApproachReader
-from hs_robot.handshake.reaction import Reaction, ReactionConfig
+from hs_robot.handshake.person.approach import ApproachConfig, ApproachReader
+from hs_robot.handshake.person.reaction import Reaction, ReactionConfig
 from hs_robot.sync import (
     AdaptiveOscillator,
     CouplingConfig,

@@ -81,8 +81,8 @@ def _run(backend: str, spec: str, *, sync_to: str = "hand", dominance: tuple[flo
         0.5, 0.5), preferred_hz: float = 2.0, rate_hz: float = RATE_HZ) -> dict[str, Any]:
     from dataclasses import replace
 
-    from hs_robot.handshake.hil_run import PersonSettings, run_person_handshake
-    from hs_robot.handshake.partner import PartnerConfig
+    from hs_robot.handshake.person.partner import PartnerConfig
+    from hs_robot.handshake.person.run import PersonSettings, run_person_handshake
     from hs_robot.handshake.run import HandshakeSettings
 
     scene = HandshakeSettings(backend=backend, controllers=("dls", "dls"), rate_hz=rate_hz,

@@ -2,7 +2,7 @@
 
 The flags of a person's handshake (the operator's source and its teleoperation contract, the
 partner's synchronisation) and the run: the settings are built and checked from the flags
-before anything opens (``hs_robot.handshake.hil_run``), the run prints a summary with the
+before anything opens (``hs_robot.handshake.person.run``), the run prints a summary with the
 ``synchrony`` figures, and ends like every run that moves arms (outputs, fault, safe stop,
 signals).
 """
@@ -22,7 +22,7 @@ from hs_robot.cli.common import (
 from hs_robot.errors import ConfigError
 
 if TYPE_CHECKING:
-    from hs_robot.handshake.hil_run import PersonSettings
+    from hs_robot.handshake.person.run import PersonSettings
 
 PROCEDURAL = "procedural"
 
@@ -71,7 +71,7 @@ def person_side(args: argparse.Namespace) -> str | None:
     Raises:
         ConfigError: both sides operators, or a side that is neither.
     """
-    from hs_robot.handshake.operator import is_operator
+    from hs_robot.handshake.person.operator import is_operator
 
     sides = []
     for side in ("left", "right"):
@@ -92,8 +92,8 @@ def person_settings(args: argparse.Namespace) -> PersonSettings:
     from dataclasses import replace
 
     from hs_robot.cli.handshake import settings_from_args
-    from hs_robot.handshake.hil_run import PersonSettings
-    from hs_robot.handshake.partner import PartnerConfig
+    from hs_robot.handshake.person.partner import PartnerConfig
+    from hs_robot.handshake.person.run import PersonSettings
     from hs_robot.teleop.engage import EngageConfig
     from hs_robot.teleop.watchdog import WatchdogConfig
 
@@ -124,7 +124,7 @@ RUN_FIELDS = ("report_path", "record_path", "plot_path", "rate_hz")
 
 def run_person(args: argparse.Namespace) -> int:
     """``hs-robot handshake`` with a person on one side."""
-    from hs_robot.handshake.hil_run import run_person_handshake
+    from hs_robot.handshake.person.run import run_person_handshake
 
     settings = person_settings(args)
     with flag_errors(only=RUN_FIELDS):

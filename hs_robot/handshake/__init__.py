@@ -4,17 +4,23 @@ machine, the interaction that ties them together, its metrics, plots and the end
 ``run_handshake(HandshakeSettings(...))`` runs one on a backend and returns the report and the
 recording; :class:`HandshakeInteraction` is the :class:`~hs_robot.loop.Interaction` itself.
 ``run_person_handshake(PersonSettings(...))`` runs one between a person (an operator) and a
-:class:`ResponsivePartner` (docs/hil.md).
+:class:`ResponsivePartner` (:mod:`hs_robot.handshake.person`, docs/hil.md).
 """
 
 from hs_robot.handshake.arbiter import Arbiter, Invitation, InvitationState
 from hs_robot.handshake.character import Character, facing_pair
 from hs_robot.handshake.handshake import SHAKES_RANGE, HandshakeInteraction, HandshakeTiming
-from hs_robot.handshake.hil import HilSource, PersonHandshake
-from hs_robot.handshake.hil_run import PersonRun, PersonSettings, run_person_handshake
 from hs_robot.handshake.metrics import shake_errors_mm, shake_frames, side_view_angles_deg
 from hs_robot.handshake.model import HandshakeParams, HandshakePlan, plan_handshake
-from hs_robot.handshake.partner import PartnerConfig, ResponsivePartner
+from hs_robot.handshake.person import (
+    HilSource,
+    PartnerConfig,
+    PersonHandshake,
+    PersonRun,
+    PersonSettings,
+    ResponsivePartner,
+    run_person_handshake,
+)
 from hs_robot.handshake.phases import SHAKE_PHASES, Phase, PhaseMachine, shake_mask
 from hs_robot.handshake.run import HandshakeRun, HandshakeSettings, build_report, run_handshake
 

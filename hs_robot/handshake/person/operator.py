@@ -5,7 +5,7 @@
 teleoperation path (:class:`~hs_robot.teleop.source.TeleopSource`: watchdog, clutch, bumpless
 engage, workspace box; a leader arm joint to joint, a pose stream or the synthetic person
 through the IK controller), and the arbiter shares its *measured* pose with the partner exactly
-as it does between two procedural characters (:mod:`hs_robot.handshake.hil`).
+as it does between two procedural characters (:mod:`hs_robot.handshake.person.interaction`).
 
 - :func:`parse_operator` reads the spec; ``operator:synthetic[hz=3,amp_mm=40,chirp=0.3,
   noise_mm=1,delay_ms=0,seed=N]`` is the synthetic person of
@@ -42,7 +42,7 @@ import numpy.typing as npt
 from hs_robot.arm import ArmModel
 from hs_robot.errors import ConfigError, HsRobotError
 from hs_robot.hal.gripper import GripCommand
-from hs_robot.handshake.partner import LIVE, LOST, STALE
+from hs_robot.handshake.person.partner import LIVE, LOST, STALE
 from hs_robot.loop import Command, Frame
 from hs_robot.paths import min_jerk
 from hs_robot.sync.lag import LagConfig, LagEstimator

@@ -32,19 +32,19 @@ from hs_robot.errors import ConfigError
 from hs_robot.hal import Hal, SafeStopResult, make_backend
 from hs_robot.handshake.character import Character
 from hs_robot.handshake.grip import grip_summary
-from hs_robot.handshake.hil import HilSource, PersonHandshake, no_load_speeds
 from hs_robot.handshake.metrics import quantiles, shake_errors_mm, side_view_angles_deg
 from hs_robot.handshake.model import plan_handshake
-from hs_robot.handshake.operator import (
+from hs_robot.handshake.person.interaction import HilSource, PersonHandshake
+from hs_robot.handshake.person.operator import (
     OperatorArm,
     OperatorSpec,
     parse_operator,
     synthetic_source,
 )
-from hs_robot.handshake.partner import PartnerConfig
+from hs_robot.handshake.person.partner import PartnerConfig, no_load_speeds
+from hs_robot.handshake.person.synchrony import synchrony
 from hs_robot.handshake.phases import Phase
 from hs_robot.handshake.run import SIDES, HandshakeSettings, check_outputs
-from hs_robot.handshake.synchrony import synchrony
 from hs_robot.loop import FrameRunner, RunnerConfig, RunResult
 from hs_robot.outputs import OutputResults, write_json
 from hs_robot.recording import Recorder, save_recording

@@ -6,12 +6,12 @@ arm's *measured* pose, exactly as between two procedural characters). Its phases
 paper's for the character that is invited (N2 -> A2 -> S2 -> R2 -> N2):
 
 - **N2, invitation.** The person's approach is the invitation (read from the hand:
-  :mod:`hs_robot.handshake.approach`). The partner accepts when its ``openness`` trait (in
+  :mod:`hs_robot.handshake.person.approach`). The partner accepts when its ``openness`` trait (in
   [0, 1], default 1) is at least ``PartnerConfig.accept_openness``; a refusal keeps it in
   neutral.
 - **A2, reaction and approach.** It starts to move after a human reaction delay, smoothly
-  (:mod:`hs_robot.handshake.reaction`: dead time plus a second-order lag), toward the point of
-  contact, re-planned every frame as the person's hand moves: weighted by its dominance ``d``
+  (:mod:`.reaction`: dead time plus a second-order lag), toward the point of contact,
+  re-planned every frame as the person's hand moves: weighted by its dominance ``d``
   between its own planned contact ``P`` (the paper's model between the two characters) and the
   person's hand ``H``, ``c = (1 - d) H + d P``, always inside its reach with room for the shake.
   The weight ``d`` is its *pull* (:func:`pull`): its dominance over the person's, 0 for a
@@ -57,13 +57,13 @@ from hs_robot.controllers import HandTarget
 from hs_robot.errors import ConfigError
 from hs_robot.hal.gripper import GripCommand
 from hs_robot.handshake.animation import PartialAnimation, line
-from hs_robot.handshake.approach import ApproachConfig, ApproachReader
 from hs_robot.handshake.arbiter import Arbiter
 from hs_robot.handshake.character import Character
 from hs_robot.handshake.grip import OPENING, RELEASING, REST, SPEED_FRACTION, GripSchedule
 from hs_robot.handshake.model import HandshakePlan, grip_target
+from hs_robot.handshake.person.approach import ApproachConfig, ApproachReader
+from hs_robot.handshake.person.reaction import Reaction, ReactionConfig
 from hs_robot.handshake.phases import Phase, PhaseMachine
-from hs_robot.handshake.reaction import Reaction, ReactionConfig
 from hs_robot.loop.interaction import PoseView
 from hs_robot.paths import min_jerk
 from hs_robot.sync.coupling import CouplingConfig, DominanceCoupling
@@ -79,7 +79,7 @@ KIND = "handshake"
 GATE_GRIP = "grip"
 #: What the partner may synchronise with (see :class:`PartnerConfig`).
 SYNC_TARGETS = ("hand", "person")
-#: Operator statuses (published by the operator's character; see hs_robot.handshake.operator).
+#: Operator statuses (published by the operator's character; see :mod:`.operator`).
 LIVE, STALE, LOST = "live", "stale", "lost"
 #: A withdrawal: the person's hand further than it was within this long [s].
 WITHDRAW_WINDOW_S = 0.5

@@ -2,18 +2,18 @@
 one frame runner.
 
 :class:`PersonHandshake` is the interaction: the operator's character (the person, through their
-arm) and a :class:`~hs_robot.handshake.partner.ResponsivePartner` joined to one
+arm) and a :class:`~hs_robot.handshake.person.partner.ResponsivePartner` joined to one
 :class:`~hs_robot.handshake.arbiter.Arbiter`. The person's character has the paper's phases of
 the initiator, observed from what the arm does rather than played: N1 until the hand comes
-forward toward the partner (:mod:`hs_robot.handshake.approach`), which is its invitation (D);
+forward toward the partner (:mod:`hs_robot.handshake.person.approach`), which is its invitation (D);
 A1 once accepted, until the hand is within the contact distance of the partner's published
 point of contact (both arrive at the grip gate) and the grasp is over (S1 and S2 on one
 frame); R1 when the partner lets go; N1 when it is back in neutral. Each frame runs in the same
 three passes as the procedural handshake: publish and arrive, decide, target.
 
 :class:`HilSource` is the frame runner's command source: the operator's arm through its
-teleoperation source (:class:`~hs_robot.handshake.operator.OperatorArm`), the partner through its
-IK controller and, near a person, a cap on its joint speeds (a fraction of each servo's no-load
+teleoperation source (:class:`~.operator.OperatorArm`), the partner through its IK
+controller and, near a person, a cap on its joint speeds (a fraction of each servo's no-load
 speed, through :func:`hs_robot.safety.limit_command`; the HAL's clamp follows as for every
 command). A lost operator makes the partner hold and retreat slowly; once it is back in neutral
 the run ends with the operator's fault (the runner's safe stop).
@@ -33,12 +33,12 @@ import numpy.typing as npt
 from hs_robot.arm import ArmModel
 from hs_robot.controllers import Controller
 from hs_robot.hal import SHAKE_TAG
-from hs_robot.handshake.approach import ApproachReader
 from hs_robot.handshake.arbiter import Arbiter, InvitationState
 from hs_robot.handshake.character import Character
 from hs_robot.handshake.model import HandshakePlan
-from hs_robot.handshake.operator import OperatorArm, OperatorFrame
-from hs_robot.handshake.partner import (
+from hs_robot.handshake.person.approach import ApproachReader
+from hs_robot.handshake.person.operator import OperatorArm, OperatorFrame
+from hs_robot.handshake.person.partner import (
     GATE_GRIP,
     KIND,
     LIVE,
@@ -46,7 +46,6 @@ from hs_robot.handshake.partner import (
     PartnerConfig,
     PartnerStep,
     ResponsivePartner,
-    no_load_speeds,
 )
 from hs_robot.handshake.phases import SHAKE_PHASES, Phase, PhaseMachine
 from hs_robot.loop import Command, CommandSource, Extras, Frame
@@ -329,5 +328,4 @@ class HilSource(CommandSource):
         return {**self.operator.extras(), **self._extras}
 
 
-__all__ = ["IDLE_GRACE_S", "REFUSED_LINGER_S", "STUCK_GRACE_S", "HilSource", "PersonHandshake",
-           "no_load_speeds"]
+__all__ = ["IDLE_GRACE_S", "REFUSED_LINGER_S", "STUCK_GRACE_S", "HilSource", "PersonHandshake"]
