@@ -65,8 +65,9 @@ Progress = Callable[[int, int, str], None]
 
 
 def amplitude_mm(hz: float) -> float:
-    """The bench's shake amplitude at ``hz`` [mm]: 40 mm, or less for a peak hand speed of at
-    most :data:`PEAK_SPEED_MPS`.
+    """The bench's shake amplitude at ``hz`` [mm].
+
+    40 mm, or less for a peak hand speed of at most :data:`PEAK_SPEED_MPS`.
     """
     return min(AMPLITUDE_MM, PEAK_SPEED_MPS / (2.0 * math.pi * hz) * 1e3)
 
@@ -127,8 +128,9 @@ def _meets(row: dict[str, Any], *, delay: bool = False) -> dict[str, bool]:
 
 def contact_fraction(contact: npt.ArrayLike, person_shoulder: npt.ArrayLike,
                      partner_shoulder: npt.ArrayLike) -> float:
-    """Where a contact lies between the shoulders: 0 at the person's, 1 at the partner's
-    (projected on the line between them).
+    """Where a contact lies between the shoulders: 0 at the person's, 1 at the partner's.
+
+    The contact is projected on the line between the shoulders.
     """
     a, b, c = (np.asarray(v, dtype=np.float64) for v in (person_shoulder, partner_shoulder,
                                                           contact))
@@ -218,8 +220,10 @@ def measure(*, backends: Sequence[str] = BACKENDS,
 
 
 def _monotone(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Whether the sweep moves the partner's frequency toward its own and the contact toward
-    the person, never back (within FREQUENCY_RESOLUTION_HZ and 1 mm of the shoulder line).
+    """Whether the sweep moves the partner's frequency and contact monotonically.
+
+    The frequency toward its own, the contact toward the person, never back (within
+    :data:`FREQUENCY_RESOLUTION_HZ` and 1 mm of the shoulder line).
     """
     hz = [r["synchrony"]["partner_hz"] for r in rows]
     frac = [r["contact_fraction"] for r in rows]

@@ -91,10 +91,19 @@ class DominanceCoupling:
 
     def update(self, dt: float, person_phase: float, person_hz: float,
                person_amplitude: float, own_gain: float = 1.0) -> CoupledShake:
-        """Advance ``dt`` [s] toward the person's phase [rad], frequency [Hz] and amplitude [m]
-        (the person's phase refers to the end of the step; it advances at ``person_hz`` within
-        it). ``own_gain`` in [0, 1] scales the partner's own amplitude (it fades its own
-        contribution as the person's shake fades).
+        """Advance ``dt`` [s] toward the person's phase, frequency and amplitude.
+
+        Args:
+            dt: the step [s].
+            person_phase: the person's phase at the end of the step [rad] (it advances at
+                ``person_hz`` within it).
+            person_hz: the person's frequency [Hz].
+            person_amplitude: the person's amplitude [m].
+            own_gain: in [0, 1], scales the partner's own amplitude (it fades its own
+                contribution as the person's shake fades).
+
+        Returns:
+            The partner's shake after the step.
         """
         pull = self.pull
         w_person = _TWO_PI * person_hz

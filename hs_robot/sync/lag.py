@@ -26,14 +26,16 @@ SOURCE = "lag estimator"
 
 @dataclass(frozen=True)
 class LagConfig:
-    """Attributes:
-    window_s: the stretch correlated [s], in (0, 10].
-    max_lag_s: the longest lag searched [s], in (0, 1], shorter than the window.
-    period_s: how often a new figure is computed [s], in (0, 10].
-    min_motion_m: the hand must move at least this much (standard deviation) [m], >= 0.
-    min_correlation: the peak correlation a figure needs, in [0, 1].
-    smoothing: weight of a new figure, in (0, 1].
-    initial_s: the estimate before any figure [s], in [0, 1].
+    """How the lag is measured.
+
+    Attributes:
+        window_s: the stretch correlated [s], in (0, 10].
+        max_lag_s: the longest lag searched [s], in (0, 1], shorter than the window.
+        period_s: how often a new figure is computed [s], in (0, 10].
+        min_motion_m: the hand must move at least this much (standard deviation) [m], >= 0.
+        min_correlation: the peak correlation a figure needs, in [0, 1].
+        smoothing: weight of a new figure, in (0, 1].
+        initial_s: the estimate before any figure [s], in [0, 1].
     """
 
     window_s: float = 1.0
@@ -78,8 +80,11 @@ class LagEstimator:
 
     def add(self, target: tuple[float, float, float], measured: tuple[float, float, float]
             ) -> float:
-        """Record one frame: the hand ``target`` of this frame's command and the hand
-        ``measured`` at this frame's start [m]; return the current estimate [s].
+        """Record one frame and return the current estimate [s].
+
+        Args:
+            target: the hand target of this frame's command [m].
+            measured: the hand measured at this frame's start [m].
         """
         self._target.append(target)
         self._measured.append(measured)

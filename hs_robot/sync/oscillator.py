@@ -1,5 +1,7 @@
-"""An adaptive-frequency oscillator that learns the phase, frequency, amplitude and offset of a
-rhythmic signal online: the person's vertical hand motion while shaking.
+"""An adaptive-frequency oscillator that learns a rhythmic signal online.
+
+It learns the phase, frequency, amplitude and offset of the person's vertical hand motion while
+shaking.
 
 The oscillator is the Hopf adaptive-frequency oscillator of Righetti, Buchli and Ijspeert
 (*Dynamic Hebbian learning in adaptive frequency oscillators*, Physica D 216:269-281, 2006,
@@ -152,8 +154,9 @@ class OscillatorState(NamedTuple):
     mean_hz: float
 
     def phase_at(self, horizon_s: float) -> float:
-        """The phase ``horizon_s`` seconds ahead [rad]: ``phase + omega * horizon`` with the
-        smoothed frequency (unwrapped).
+        """The phase ``horizon_s`` seconds ahead [rad].
+
+        ``phase + omega * horizon`` with the smoothed frequency (unwrapped).
         """
         return self.phase + _TWO_PI * self.mean_hz * horizon_s
 
@@ -178,11 +181,20 @@ class Fit(NamedTuple):
 
 def fit_sinusoid(values: Sequence[float], dt: float, min_hz: float, max_hz: float
                  ) -> Fit | None:
-    """The least-squares ``offset + trend * t + a cos(omega t + phase)`` through ``values``
-    (oldest first, ``dt`` [s] apart) over frequencies 2 % apart in [min_hz, max_hz], each with
-    at least :data:`FIT_MIN_CYCLES` of its cycles in the samples; None for fewer than 8 samples
-    or samples that do not move. The trend keeps a hand still rising from its reach from
-    passing for a slow shake.
+    """The least-squares ``offset + trend * t + a cos(omega t + phase)`` through ``values``.
+
+    Over frequencies 2 % apart in [min_hz, max_hz], each with at least
+    :data:`FIT_MIN_CYCLES` of its cycles in the samples. The trend keeps a hand still rising
+    from its reach from passing for a slow shake.
+
+    Args:
+        values: the samples, oldest first.
+        dt: their spacing [s].
+        min_hz: the lowest frequency tried [Hz].
+        max_hz: the highest frequency tried [Hz].
+
+    Returns:
+        The best fit, or None for fewer than 8 samples or samples that do not move.
     """
     v = np.asarray(values, dtype=np.float64)
     n = v.size
@@ -238,8 +250,9 @@ class AdaptiveOscillator:
         self.reseeds = 0
 
     def reset(self, value: float, frequency_hz: float | None = None) -> None:
-        """Start again from rest on ``value`` (the input's current value): no learned
-        amplitude, at ``frequency_hz`` (default: the configured initial frequency).
+        """Start again from rest on ``value`` (the input's current value).
+
+        No learned amplitude, at ``frequency_hz`` (default: the configured initial frequency).
         """
         cfg = self.config
         f = cfg.initial_hz if frequency_hz is None else frequency_hz
@@ -256,8 +269,9 @@ class AdaptiveOscillator:
 
     def start(self, history: Sequence[float], dt: float,
               frequency_hz: float | None = None) -> None:
-        """Start on the input's recent samples (oldest first, ``dt`` [s] apart), as from a
-        shake that may already be under way.
+        """Start on the input's recent samples, as from a shake that may already be under way.
+
+        The samples are oldest first, ``dt`` [s] apart.
 
         When a sinusoid fitted to them (:func:`fit_sinusoid`) explains at least 80 % of their
         variance with an amplitude above ``3 * amplitude_floor_m``, the oscillator starts from
@@ -379,8 +393,9 @@ class AdaptiveOscillator:
             self.reseeds += 1
 
     def free_run(self, dt: float) -> OscillatorState:
-        """Advance ``dt`` seconds without input (input lost): the phase goes on at the learned
-        frequency; frequency, amplitude and offset are kept.
+        """Advance ``dt`` seconds without input (input lost).
+
+        The phase goes on at the learned frequency; frequency, amplitude and offset are kept.
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"oscillator: dt must be > 0 s, got {dt}")

@@ -38,8 +38,9 @@ class Analytic(NamedTuple):
 
 def dominant_hz(x: npt.ArrayLike, rate_hz: float, band: tuple[float, float] = (0.5, 10.0)
                 ) -> float | None:
-    """The frequency of the largest spectral peak of ``x`` inside ``band`` [Hz] (None for a
-    signal too short or without motion).
+    """The frequency of the largest spectral peak of ``x`` inside ``band`` [Hz].
+
+    None for a signal too short or without motion.
     """
     a = np.asarray(x, dtype=np.float64)
     if a.size < 8 or float(np.std(a)) == 0.0:

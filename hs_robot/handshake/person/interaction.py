@@ -1,5 +1,4 @@
-"""A person shakes hands with the robot: the operator's character and the responsive partner in
-one frame runner.
+"""The operator's character and the responsive partner in one frame runner.
 
 :class:`PersonHandshake` is the interaction: the operator's character (the person, through their
 arm) and a :class:`~hs_robot.handshake.person.partner.ResponsivePartner` joined to one
@@ -108,6 +107,7 @@ class PersonHandshake:
 
     @property
     def done(self) -> bool:
+        """True once the handshake is over (or refused and the hand has left)."""
         return self.finished
 
     @property
@@ -196,14 +196,17 @@ class PersonHandshake:
 
     @property
     def tags(self) -> frozenset[str]:
+        """The backend's tags of the moment: the shake tag while both are in a shake phase."""
         if self.fsm.state in SHAKE_PHASES and self.partner.phase in SHAKE_PHASES:
             return _SHAKE_TAGS
         return _NO_TAGS
 
     def phase_labels(self) -> dict[str, str]:
+        """Each character's current phase label, for the recording."""
         return {self.names[0]: self.fsm.state.value, self.names[1]: self.partner.phase.value}
 
     def phase_history(self) -> dict[str, list[tuple[str, float]]]:
+        """Each character's phases as (label, start time [s]), for the report."""
         return {self.names[0]: [(p.value, t) for p, t in self.fsm.history],
                 self.names[1]: [(p.value, t) for p, t in self.partner.fsm.history]}
 
@@ -249,13 +252,16 @@ class HilSource(CommandSource):
 
     # --- CommandSource ----------------------------------------------------------------------
     def start_pose(self, arms: Mapping[str, ArmModel]) -> dict[str, FloatArray]:
+        """Both arms start at their home pose."""
         return {name: arm.home for name, arm in arms.items()}
 
     @property
     def done(self) -> bool:
+        """True once the run should end (the handshake is over, or the duration is up)."""
         return self._ended
 
     def step(self, frame: Frame) -> Command:
+        """This frame's commands: the operator's arm, the partner's arm and both grippers."""
         t = frame.t
         self._t = t
         hs = self.handshake
@@ -317,6 +323,7 @@ class HilSource(CommandSource):
         return t > end + IDLE_GRACE_S and not hs.engaged
 
     def sent(self, frame: Frame, sent: Mapping[str, FloatArray], sent_ns: int) -> None:
+        """Keep what went out (the partner's speeds) and pass it on to the operator's arm."""
         prev = self._last_sent.get(self.partner_name)
         now = np.asarray(sent[self.partner_name], dtype=np.float64)
         if prev is not None:
@@ -325,6 +332,7 @@ class HilSource(CommandSource):
         self.operator.sent(frame, dict(sent), sent_ns)
 
     def extras(self, frame: Frame) -> Extras:
+        """The operator's ``operator/...`` and the partner's ``hil/...`` series for this frame."""
         return {**self.operator.extras(), **self._extras}
 
 

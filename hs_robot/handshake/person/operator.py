@@ -141,8 +141,10 @@ def _pattern_params() -> list[str]:
 
 
 class CaptureStamped(OperatorSource):
-    """An operator source whose commands show the person ``delay_s`` ago, stamped with that
-    instant (a camera's capture time) instead of the instant they were produced.
+    """An operator source whose commands are stamped with the instant the person was there.
+
+    Its commands show the person ``delay_s`` ago; they carry that instant (a camera's capture
+    time) instead of the instant they were produced.
     """
 
     def __init__(self, inner: OperatorSource, delay_s: float) -> None:
@@ -151,6 +153,7 @@ class CaptureStamped(OperatorSource):
         self.delay_s = delay_s
 
     def poll(self, now: float) -> OperatorCommand | None:
+        """The inner command, stamped ``delay_s`` earlier."""
         cmd = self.inner.poll(now)
         if cmd is None or self.delay_s <= 0.0:
             return cmd
@@ -161,18 +164,22 @@ class CaptureStamped(OperatorSource):
 
     @property
     def duration_s(self) -> float:
+        """How long the inner source has input for [s]."""
         return self.inner.duration_s
 
     def close(self) -> None:
+        """Close the inner source."""
         self.inner.close()
 
     def stats(self) -> dict[str, Any]:
+        """The inner source's figures and the capture delay."""
         return {**self.inner.stats(), "capture_delay_s": self.delay_s}
 
 
 class Stalling(OperatorSource):
-    """An operator source that goes silent ``stall_at_s`` after its first poll (a lost
-    operator, rehearsed).
+    """An operator source that goes silent ``stall_at_s`` after its first poll.
+
+    A lost operator, rehearsed.
     """
 
     def __init__(self, inner: OperatorSource, stall_at_s: float) -> None:
@@ -183,6 +190,7 @@ class Stalling(OperatorSource):
         self.withheld = 0
 
     def poll(self, now: float) -> OperatorCommand | None:
+        """The inner command until ``stall_at_s``, then nothing."""
         if self._start is None:
             self._start = now
         if now - self._start >= self.stall_at_s:
@@ -192,12 +200,15 @@ class Stalling(OperatorSource):
 
     @property
     def duration_s(self) -> float:
+        """How long the inner source has input for [s]."""
         return self.inner.duration_s
 
     def close(self) -> None:
+        """Close the inner source."""
         self.inner.close()
 
     def stats(self) -> dict[str, Any]:
+        """The inner source's figures, the stall time and the commands withheld."""
         return {**self.inner.stats(), "stall_at_s": self.stall_at_s, "withheld": self.withheld}
 
 
@@ -233,6 +244,7 @@ class GraspsOnContact(OperatorSource):
         return self._t_contact
 
     def poll(self, now: float) -> OperatorCommand | None:
+        """The inner command with the grip the person gives on feeling the contact."""
         cmd = self.inner.poll(now)
         if self._touching and self._t_contact is None:
             self._t_contact = now
@@ -252,12 +264,15 @@ class GraspsOnContact(OperatorSource):
 
     @property
     def duration_s(self) -> float:
+        """How long the inner source has input for [s]."""
         return self.inner.duration_s
 
     def close(self) -> None:
+        """Close the inner source."""
         self.inner.close()
 
     def stats(self) -> dict[str, Any]:
+        """The inner source's figures and when the person felt the contact."""
         return {**self.inner.stats(), "t_contact_s": self._t_contact}
 
 
@@ -360,11 +375,11 @@ class OperatorArm:
 
     @property
     def lost(self) -> bool:
+        """True once the operator is lost (see :attr:`error`)."""
         return self.error is not None
 
     def feel(self, touching: bool) -> None:
-        """Tell a synthetic person whether the hands are in contact (others feel it
-        themselves)."""
+        """Tell a synthetic person whether the hands are in contact (others feel it)."""
         source = self.teleop.operator
         if isinstance(source, GraspsOnContact):
             source.touch(touching)
@@ -375,8 +390,12 @@ class OperatorArm:
         return self.teleop.operator.duration_s
 
     def step(self, frame: Frame) -> OperatorFrame:
-        """This frame's command for the operator's arm (never raises for a lost operator:
-        :attr:`error` keeps why; an engage refused at the start is raised).
+        """This frame's command for the operator's arm.
+
+        A lost operator is not raised (:attr:`error` keeps why).
+
+        Raises:
+            EngageRefusedError: the first engage was refused (the run cannot start).
         """
         import time
 

@@ -205,11 +205,19 @@ class PartnerConfig:
 
 
 def pull(partner_dominance: float, person_dominance: float) -> float:
-    """How strongly the partner imposes its own shake and contact, in [0, 1]: its dominance
-    over the person's, ``max(0, d_partner - d_person) / (1 - d_person)`` (0 when the person is
-    fully dominant). A partner as dominant as the person, or less, follows the person's lead
-    (the person invited); a fully dominant one ignores the person's shake and keeps its own
-    plan.
+    """How strongly the partner imposes its own shake and contact, in [0, 1].
+
+    Its dominance over the person's, ``max(0, d_partner - d_person) / (1 - d_person)`` (0 when
+    the person is fully dominant). A partner as dominant as the person, or less, follows the
+    person's lead (the person invited); a fully dominant one ignores the person's shake and
+    keeps its own plan.
+
+    Args:
+        partner_dominance: the partner's dominance, in [0, 1].
+        person_dominance: the person's dominance, in [0, 1].
+
+    Returns:
+        The pull, in [0, 1].
     """
     if person_dominance >= 1.0:
         return 0.0
@@ -371,12 +379,20 @@ class ResponsivePartner:
 
     @property
     def phase(self) -> Phase:
+        """Its current phase (N2, A2, S2 or R2)."""
         return self.fsm.state
 
     # --- pass 1: sense and publish ------------------------------------------------------------
     def sense(self, t: float, pose: PoseView) -> None:
-        """Publish the measured pose; read the person (once accepted); learn their shake;
-        measure the loop latency; arrive at the grip gate when the hand is at the contact.
+        """Pass 1: publish the measured pose and read the person.
+
+        Once accepted: read the person's hand, status, grip and latency; learn their shake
+        (from contact on); measure the loop latency; arrive at the grip gate when the hand is
+        at the contact.
+
+        Args:
+            t: the frame's time [s].
+            pose: the partner's measured pose.
         """
         self.pose = pose
         hand = pose.hand
@@ -416,8 +432,10 @@ class ResponsivePartner:
                 self.arbiter.arrive(self.name, GATE_GRIP)
 
     def _contact_of(self, pose: PoseView, person: Character) -> FloatArray:
-        """The person's palm surface: half a palm thickness from their grip anchor toward the
-        partner (horizontally), as the model places palms that face each other.
+        """The person's palm surface, from their measured pose.
+
+        Half a palm thickness from their grip anchor toward the partner (horizontally), as the
+        model places palms that face each other.
         """
         anchor = pose.hand
         to_me = self.character.arm.shoulder - anchor

@@ -33,12 +33,14 @@ _T95 = 4.7439
 
 @dataclass(frozen=True)
 class ReactionConfig:
-    """Attributes:
-    dead_time_s: from the stimulus to the first motion [s], in [0, 2].
-    rise_s: a step covered to 95 % in this time, critically damped [s], in (0, 10]
-        (default: the human reach, 0.92 s; Frontiers in Robotics and AI 2022,
-        doi 10.3389/frobt.2022.758519).
-    damping: the lag's damping ratio, in [0.5, 2].
+    """A reaction's timing: dead time, then a second-order lag.
+
+    Attributes:
+        dead_time_s: from the stimulus to the first motion [s], in [0, 2].
+        rise_s: a step covered to 95 % in this time, critically damped [s], in (0, 10]
+            (default: the human reach, 0.92 s; Frontiers in Robotics and AI 2022,
+            doi 10.3389/frobt.2022.758519).
+        damping: the lag's damping ratio, in [0.5, 2].
     """
 
     dead_time_s: float = 0.25
@@ -52,9 +54,7 @@ class ReactionConfig:
 
     @property
     def natural_rad_s(self) -> float:
-        """The lag's natural frequency [rad/s] (95 % rise in ``rise_s`` when critically
-        damped).
-        """
+        """The lag's natural frequency [rad/s] (95 % rise in ``rise_s``, critically damped)."""
         return _T95 / self.rise_s
 
 

@@ -1,5 +1,7 @@
-"""A person shakes hands with the robot, end to end: operator source, both arms, frame runner,
-report (with its ``synchrony`` section), recording.
+"""A person shakes hands with the robot, end to end: the run, its report and recording.
+
+The operator source, both arms, the frame runner, the report (with its ``synchrony`` and
+``grip`` sections) and the recording.
 
 Everything that can be checked is checked before anything opens: the scene and the partner's
 settings, the operator's spec and its teleoperation settings (a pattern, an address, a key file,
@@ -109,6 +111,7 @@ class PersonSettings:
 
     @property
     def partner_side(self) -> str:
+        """The partner's side, the other one."""
         return SIDES[1 - SIDES.index(self.operator_side)]
 
     def teleop_settings(self) -> TeleopSettings:
@@ -163,12 +166,21 @@ class PersonRun:
 
     @property
     def outcome(self) -> str:
+        """How the handshake ended (the report's ``outcome``)."""
         return str(self.report["outcome"])
 
 
 def open_person(settings: PersonSettings, person: Character, reach_to: Any) -> OperatorSource:
-    """The operator source the settings name, opened; a synthetic person reaches from the
-    arm's rest to ``reach_to`` (3,) [m, world] (its grip at the planned contact).
+    """The operator source the settings name, opened.
+
+    Args:
+        settings: the run's settings (the operator's spec and teleoperation settings).
+        person: the operator's character.
+        reach_to: (3,) where a synthetic person reaches from the arm's rest [m, world] (its grip
+            anchor at the planned contact).
+
+    Returns:
+        The open source (a synthetic person in-process; a leader or a pose listener).
     """
     spec = settings.spec()
     if spec.kind == "synthetic":
@@ -182,9 +194,11 @@ def open_person(settings: PersonSettings, person: Character, reach_to: Any) -> O
 
 
 def neutral_reach(left: Character, right: Character, person: str) -> Any:
-    """(3,) where a synthetic person reaches [m, world]: its grip at the contact planned as
-    between two equally dominant characters (the middle), whatever the characters' dominance,
-    so a partner's dominance never changes what the person does.
+    """Where a synthetic person reaches [m, world], shape (3,).
+
+    Its grip anchor at the contact planned as between two equally dominant characters (the
+    middle), whatever the characters' dominance, so a partner's dominance never changes what
+    the person does.
     """
     neutral = [Character(c.name, c.arm, {**c.traits, "dominance": 0.5}) for c in (left, right)]
     return plan_handshake(neutral[0], neutral[1]).targets[person].position
@@ -198,17 +212,24 @@ def run_person_handshake(
     plot_path: str | Path | None = None,
     operator: OperatorSource | None = None,
 ) -> PersonRun:
-    """Run a handshake between a person and the partner; write the requested outputs (also
-    after a fault).
+    """Run a handshake between a person and the partner; write the outputs (also after a fault).
 
     Args:
         settings: what to run.
-        report_path, record_path, plot_path: the outputs.
+        report_path: where to write the report (JSON), or None.
+        record_path: where to write the recording (``.npz``), or None.
+        plot_path: where to write the plot (PNG), or None.
         operator: an operator source to use instead of the one the settings name (its kind must
             be the follower's; it is closed at the end).
 
-    Raises (before anything moves): ConfigError, InteractionError (no common contact),
-    BackendError (an operator source or an arm that cannot connect).
+    Returns:
+        The report, the recording, how the loop ended, the source and what was written.
+
+    Raises:
+        ConfigError: bad settings or output paths (before anything moves).
+        InteractionError: no common point of contact (before anything moves).
+        BackendError: an operator source or an arm that cannot connect (before anything
+            moves).
     """
     check_outputs(report_path, record_path, plot_path)
     sc = settings.scene

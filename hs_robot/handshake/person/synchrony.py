@@ -1,6 +1,6 @@
-"""How well the partner shook with the person: the report's ``synchrony`` section, from the
-recording (offline, with Hilbert phases).
+"""How well the partner shook with the person: the report's ``synchrony`` section.
 
+Computed from the recording, offline, with Hilbert phases.
 Both hands' vertical motion (the measured grip anchors, ``<arm>/hand_m``) is band-passed around
 the person's shake frequency (the spectral peak over the shake, the band from half to twice it,
 zero-phase) and turned into instantaneous phase, envelope and frequency
@@ -86,7 +86,8 @@ def synchrony(rec: Arrays, person: str, partner: str, *, t_invite: float | None,
 
     Args:
         rec: the recording.
-        person, partner: the two arms' names.
+        person: the person's arm's name.
+        partner: the partner's arm's name.
         t_invite: when the person's approach was read as an invitation [s] (None: never).
         t_neutral: when the partner was back in neutral [s] (None: never).
         scale: the partner's arm scale (the reaction's 2 mm scale with it).
@@ -204,8 +205,10 @@ def _lock_index(rel: FloatArray, freq: FloatArray, shake: npt.NDArray[np.bool_],
 
 
 def _person_input(rec: Arrays, t: FloatArray) -> FloatArray | None:
-    """The person's own vertical hand motion: the operator's hand targets, each placed at the
-    time the person did it (the frame's time less the input's age), on the frames' grid.
+    """The person's own vertical hand motion, on the frames' grid.
+
+    The operator's hand targets, each placed at the time the person did it (the frame's time
+    less the input's age).
     """
     target = rec.get("operator/hand_target_m")
     age = rec.get("hil/input_age_s")
