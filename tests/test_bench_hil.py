@@ -22,7 +22,8 @@ def data() -> dict[str, Any]:
 def test_the_plan_has_a_grid_a_delay_and_a_sweep_row_for_each_setting(data: dict[str, Any]
                                                                       ) -> None:
     """Steady, +30 % and -30 % people; the 60 ms delay synchronised with the person and with the
-    hand; one sweep row per dominance, with its pull and its contact between the shoulders."""
+    hand; one sweep row per dominance, with its pull and its contact between the shoulders;
+    every row with its grip."""
     assert [r["label"] for r in data["grid"]] == ["grid mock 3 Hz chirp +0",
                                                   "grid mock 3 Hz chirp +0.3",
                                                   "grid mock 3 Hz chirp -0.3"]
@@ -34,6 +35,8 @@ def test_the_plan_has_a_grid_a_delay_and_a_sweep_row_for_each_setting(data: dict
     for r in data["grid"] + data["delay"] + rows:
         assert r["outcome"] == "shook"
         assert set(r["joint_fraction_of_no_load"]) >= {"shoulder_pan", "wrist_roll"}
+        assert r["grip"]["force_target_n"] == pytest.approx(2.5)  # the mock measures no force
+        assert r["grip"]["force_median_n"] is None
     for r in data["grid"]:
         assert set(r["meets"]) == {"lock_cycles", "freq_error_hz", "phase_rms_deg", "plv",
                                    "separation_mm", "joint_speed"}

@@ -17,7 +17,9 @@ tests; issue 11 section 5):
   the partner synchronising with the hand, for contrast;
 - **dominance**: a person at 3 Hz with dominance 0.5, the partner preferring 2 Hz and sweeping its
   dominance 0 -> 1 (mock): its locked frequency and its point of contact;
-- **speed**: every run's partner joint speeds against 50 % of each servo's no-load speed.
+- **speed**: every run's partner joint speeds against 50 % of each servo's no-load speed;
+- **grip**: every run's grip over the shake (the twin's measured jaw force, contact fraction,
+  slip and palm force; the mock measures no force).
 
 Targets (issue 11): lock within 2 cycles, |df| <= 0.15 Hz after lock, relative phase RMS <= 20
 deg, PLV >= 0.9, separation <= 10 mm mean; with 60 ms delay, phase RMS <= 30 deg against the
@@ -94,6 +96,7 @@ def _run(backend: str, spec: str, *, sync_to: str = "hand", dominance: tuple[flo
     r = run.report
     s = r["synchrony"]
     speeds = r["partner"]["speeds"]
+    g = r["grip"]
     return {
         "backend": backend, "person": spec, "sync_to": sync_to, "outcome": r["outcome"],
         "fault": r["fault"], "synchrony": s, "contact_point_m": r["contact_point_m"],
@@ -102,6 +105,9 @@ def _run(backend: str, spec: str, *, sync_to: str = "hand", dominance: tuple[flo
         "joint_fraction_of_no_load": {k: v["fraction_of_no_load"]
                                       for k, v in speeds["joints"].items()},
         "max_joint_fraction_of_no_load": speeds["max_fraction_of_no_load"],
+        "grip": {"force_median_n": g["force_n"]["median"], "force_target_n": g["force_target_n"],
+                 "contact_fraction": g.get("contact_fraction"), "slip_mm": g.get("slip_mm"),
+                 "palm_force_median_n": (g.get("palm_force_n") or {}).get("median")},
         "wall_s": time.perf_counter() - t0,
     }
 
@@ -261,7 +267,16 @@ def _summary(grid: list[dict[str, Any]], delay: list[dict[str, Any]]) -> dict[st
         "plv_min": worst(grid, "plv", min),
         "separation_mean_mm_max": max(seps) if seps else None,
         "delay_phase_rms_deg_max": worst(person, "phase_rms_deg"),
+        "grip_force_median_n": _span([r["grip"]["force_median_n"] for r in grid]),
+        "grip_contact_fraction_min": min(
+            (c for r in grid if (c := r["grip"]["contact_fraction"]) is not None), default=None),
     }
+
+
+def _span(values: list[Any]) -> list[float] | None:
+    """[lowest, highest] of the values that are not None (None: there are none)."""
+    v = [x for x in values if x is not None]
+    return [min(v), max(v)] if v else None
 
 
 def _f(v: Any, spec: str = ".2f") -> str:
@@ -277,7 +292,7 @@ def table(data: dict[str, Any]) -> str:
     lines = ["grid (partner follows, synchronised with the hand it holds; 1 mm noise)",
              f"{'backend':<7} {'person':>15} {'lock [cyc]':>10} {'|df| [Hz]':>9} "
              f"{'phase [deg]':>11} {'PLV':>6} {'sep mean/max [mm]':>17} {'react [ms]':>10} "
-             f"{'joints/no-load':>14}  targets"]
+             f"{'joints/no-load':>14} {'grip [N] / contact':>18}  targets"]
     for r in data["grid"]:
         s = r["synchrony"]
         sep = s["separation_mm"]
@@ -288,7 +303,8 @@ def table(data: dict[str, Any]) -> str:
             f"{_f(s['plv'], '.3f'):>6} "
             f"{_f(sep['mean'], '.1f') + ' / ' + _f(sep['max'], '.1f'):>17} "
             f"{_f(s['reaction_ms'], '.0f'):>10} "
-            f"{_f(r['max_joint_fraction_of_no_load'] * 100, '.0f') + ' %':>14}  "
+            f"{_f(r['max_joint_fraction_of_no_load'] * 100, '.0f') + ' %':>14} "
+            f"{_f(r['grip']['force_median_n']) + ' / ' + _f(r['grip']['contact_fraction']):>18}  "
             + ("all ✓" if all(r["meets"].values()) else
                " ".join(f"{k} ✗" for k, v in r["meets"].items() if not v)))
     lines += ["", f"{DELAY_MS:g} ms input delay",
