@@ -19,11 +19,11 @@ import pytest
 from hs_robot.cli import main
 from hs_robot.errors import ConfigError
 from hs_robot.hal.mock import MockBackend
-from hs_robot.handshake.hil_run import PersonRun, PersonSettings, run_person_handshake
-from hs_robot.handshake.operator import parse_operator
-from hs_robot.handshake.partner import PartnerConfig, pull
+from hs_robot.handshake.person.operator import parse_operator
+from hs_robot.handshake.person.partner import PartnerConfig, pull
+from hs_robot.handshake.person.run import PersonRun, PersonSettings, run_person_handshake
+from hs_robot.handshake.person.synchrony import KEYS
 from hs_robot.handshake.run import HandshakeSettings
-from hs_robot.handshake.synchrony import KEYS
 from hs_robot.sync.phase import analytic
 from hs_robot.teleop.patterns import HumanShake
 
@@ -131,14 +131,17 @@ def test_the_partner_follows_a_frequency_change_mid_shake() -> None:
 
 def test_the_partner_settles_releases_and_retreats() -> None:
     """As the shake decays the partner settles; when the person opens the grip the partner's
-    grip opens and it returns to neutral in about the human return time."""
+    grip opens (and rests closed again on the way back) and it returns to neutral in about the
+    human return time."""
     run = _run(STEADY)
     rec = run.recording
     modes = list(rec["hil/partner_mode"])
     assert "settled" in modes
     assert modes.index("settled") < modes.index("release") < modes.index("retreat")
     grip = rec["hil/grip"]
-    assert float(np.max(grip)) == pytest.approx(1.0) and float(grip[-1]) == pytest.approx(0.0)
+    release = np.asarray(modes) == "release"
+    assert float(np.max(grip)) == pytest.approx(1.0) and float(grip[release][-1]) == 0.0
+    assert float(grip[-1]) == pytest.approx(1.0)  # at rest
     pa = run.report["partner"]
     assert 0.7 <= pa["t_neutral_s"] - pa["t_release_s"] <= 1.3
     hand, home = rec["right/hand_m"][-1], rec["right/hand_m"][0]

@@ -2,7 +2,7 @@
 
 The flags of a person's handshake (the operator's source and its teleoperation contract, the
 partner's synchronisation) and the run: the settings are built and checked from the flags
-before anything opens (``hs_robot.handshake.hil_run``), the run prints a summary with the
+before anything opens (``hs_robot.handshake.person.run``), the run prints a summary with the
 ``synchrony`` figures, and ends like every run that moves arms (outputs, fault, safe stop,
 signals).
 """
@@ -22,7 +22,7 @@ from hs_robot.cli.common import (
 from hs_robot.errors import ConfigError
 
 if TYPE_CHECKING:
-    from hs_robot.handshake.hil_run import PersonSettings
+    from hs_robot.handshake.person.run import PersonSettings
 
 PROCEDURAL = "procedural"
 
@@ -71,7 +71,7 @@ def person_side(args: argparse.Namespace) -> str | None:
     Raises:
         ConfigError: both sides operators, or a side that is neither.
     """
-    from hs_robot.handshake.operator import is_operator
+    from hs_robot.handshake.person.operator import is_operator
 
     sides = []
     for side in ("left", "right"):
@@ -92,8 +92,8 @@ def person_settings(args: argparse.Namespace) -> PersonSettings:
     from dataclasses import replace
 
     from hs_robot.cli.handshake import settings_from_args
-    from hs_robot.handshake.hil_run import PersonSettings
-    from hs_robot.handshake.partner import PartnerConfig
+    from hs_robot.handshake.person.partner import PartnerConfig
+    from hs_robot.handshake.person.run import PersonSettings
     from hs_robot.teleop.engage import EngageConfig
     from hs_robot.teleop.watchdog import WatchdogConfig
 
@@ -124,7 +124,7 @@ RUN_FIELDS = ("report_path", "record_path", "plot_path", "rate_hz")
 
 def run_person(args: argparse.Namespace) -> int:
     """``hs-robot handshake`` with a person on one side."""
-    from hs_robot.handshake.hil_run import run_person_handshake
+    from hs_robot.handshake.person.run import run_person_handshake
 
     settings = person_settings(args)
     with flag_errors(only=RUN_FIELDS):
@@ -167,6 +167,16 @@ def person_summary(r: dict[str, Any]) -> str:
         f"{r['limit_violations']}; operator held {op['held_frames']} frames"
         + ("" if op["lost"] is None else f"; operator lost at {op['lost']['t_s']:.2f} s"),
     ]
+    grip = r.get("grip") or {}
+    arms = grip.get("arms") or {}
+    if arms:
+        cells = [f"{name} {_fmt((g.get('force_n') or {}).get('median'))} (target "
+                 f"{_fmt(g.get('force_target_n'))})" for name, g in arms.items()]
+        extra = ""
+        if grip.get("contact_fraction") is not None:
+            extra = (f"; contact {_fmt(grip['contact_fraction'])} of the shake, slip "
+                     f"{_fmt(grip.get('slip_mm'))} mm")
+        lines.append("  grip force [N]: " + ", ".join(cells) + extra)
     for name, phases in r["phases"].items():
         lines.append(f"  {name:>5}: " + " → ".join(f"{p['state']}@{p['t_start_s']:.2f}s"
                                                     for p in phases))

@@ -1,19 +1,18 @@
-"""A person shakes hands with the robot: the operator's character and the responsive partner in
-one frame runner.
+"""The operator's character and the responsive partner in one frame runner.
 
 :class:`PersonHandshake` is the interaction: the operator's character (the person, through their
-arm) and a :class:`~hs_robot.handshake.partner.ResponsivePartner` joined to one
+arm) and a :class:`~hs_robot.handshake.person.partner.ResponsivePartner` joined to one
 :class:`~hs_robot.handshake.arbiter.Arbiter`. The person's character has the paper's phases of
 the initiator, observed from what the arm does rather than played: N1 until the hand comes
-forward toward the partner (:mod:`hs_robot.handshake.approach`), which is its invitation (D);
+forward toward the partner (:mod:`hs_robot.handshake.person.approach`), which is its invitation (D);
 A1 once accepted, until the hand is within the contact distance of the partner's published
-point of contact (both arrive at the grip gate: S1 and S2 on one frame); R1 when the partner
-lets go; N1 when it is back in neutral. Each frame runs in the same three passes as the
-procedural handshake: publish and arrive, decide, target.
+point of contact (both arrive at the grip gate) and the grasp is over (S1 and S2 on one
+frame); R1 when the partner lets go; N1 when it is back in neutral. Each frame runs in the same
+three passes as the procedural handshake: publish and arrive, decide, target.
 
 :class:`HilSource` is the frame runner's command source: the operator's arm through its
-teleoperation source (:class:`~hs_robot.handshake.operator.OperatorArm`), the partner through its
-IK controller and, near a person, a cap on its joint speeds (a fraction of each servo's no-load
+teleoperation source (:class:`~.operator.OperatorArm`), the partner through its IK
+controller and, near a person, a cap on its joint speeds (a fraction of each servo's no-load
 speed, through :func:`hs_robot.safety.limit_command`; the HAL's clamp follows as for every
 command). A lost operator makes the partner hold and retreat slowly; once it is back in neutral
 the run ends with the operator's fault (the runner's safe stop).
@@ -33,12 +32,12 @@ import numpy.typing as npt
 from hs_robot.arm import ArmModel
 from hs_robot.controllers import Controller
 from hs_robot.hal import SHAKE_TAG
-from hs_robot.handshake.approach import ApproachReader
 from hs_robot.handshake.arbiter import Arbiter, InvitationState
 from hs_robot.handshake.character import Character
 from hs_robot.handshake.model import HandshakePlan
-from hs_robot.handshake.operator import OperatorArm, OperatorFrame
-from hs_robot.handshake.partner import (
+from hs_robot.handshake.person.approach import ApproachReader
+from hs_robot.handshake.person.operator import OperatorArm, OperatorFrame
+from hs_robot.handshake.person.partner import (
     GATE_GRIP,
     KIND,
     LIVE,
@@ -60,6 +59,9 @@ _NO_TAGS: frozenset[str] = frozenset()
 REFUSED_LINGER_S = 5.0
 #: Synthetic input over and no handshake under way: end the run after this much more [s].
 IDLE_GRACE_S = 1.0
+#: Synthetic input over and the handshake still under way this much later [s]: the partner
+#: never let go; end the run (aborted) rather than hold for ever.
+STUCK_GRACE_S = 10.0
 
 
 class PersonHandshake:
@@ -105,7 +107,13 @@ class PersonHandshake:
 
     @property
     def done(self) -> bool:
+        """True once the handshake is over (or refused and the hand has left)."""
         return self.finished
+
+    @property
+    def in_contact(self) -> bool:
+        """True from the contact on (the grasp), until the partner lets go."""
+        return self.partner.t_grasp is not None and self.partner.phase is not Phase.R2
 
     def update(self, t: float, q: Mapping[str, FloatArray], operator: OperatorFrame
                ) -> PartnerStep:
@@ -132,6 +140,8 @@ class PersonHandshake:
         # Pass 2: transitions (the person's first: an invitation is answered on its frame).
         self._decide(t, operator)
         partner.decide(t)
+        if self.fsm.state is Phase.A1 and partner.phase is Phase.S2:
+            self.fsm.go(Phase.S1, t)  # the grasp is over: both shake from this frame
         # Pass 3: the partner's target.
         return partner.target(t)
 
@@ -175,12 +185,7 @@ class PersonHandshake:
                 self.t_refused = t
             elif inv.state is InvitationState.ACCEPTED:
                 self.fsm.go(Phase.A1, t)
-        elif ph is Phase.A1:
-            if arb.gate_open(name, GATE_GRIP):
-                self.fsm.go(Phase.S1, t)
-            elif partner.phase is Phase.R2:
-                self.fsm.go(Phase.R1, t)
-        elif ph in SHAKE_PHASES:
+        elif ph is Phase.A1 or ph in SHAKE_PHASES:
             if partner.phase is Phase.R2:
                 self.fsm.go(Phase.R1, t)
         elif ph is Phase.R1 and partner.finished:
@@ -191,14 +196,17 @@ class PersonHandshake:
 
     @property
     def tags(self) -> frozenset[str]:
+        """The backend's tags of the moment: the shake tag while both are in a shake phase."""
         if self.fsm.state in SHAKE_PHASES and self.partner.phase in SHAKE_PHASES:
             return _SHAKE_TAGS
         return _NO_TAGS
 
     def phase_labels(self) -> dict[str, str]:
+        """Each character's current phase label, for the recording."""
         return {self.names[0]: self.fsm.state.value, self.names[1]: self.partner.phase.value}
 
     def phase_history(self) -> dict[str, list[tuple[str, float]]]:
+        """Each character's phases as (label, start time [s]), for the report."""
         return {self.names[0]: [(p.value, t) for p, t in self.fsm.history],
                 self.names[1]: [(p.value, t) for p, t in self.partner.fsm.history]}
 
@@ -207,16 +215,6 @@ class PersonHandshake:
         return {"outcome": self.outcome, "t_invite_s": self.t_invite,
                 "approach_peak_speed_mps": self.reader.peak_speed_mps,
                 "partner": self.partner.summary()}
-
-
-def no_load_speeds(arm: ArmModel) -> FloatArray:
-    """(n,) each joint servo's no-load speed [rad/s] (the twin's servo data,
-    ``sim/actuators.toml``: ROBOTIS e-manual figures).
-    """
-    from hs_robot.sim.actuators import TwinConfig
-
-    twin = TwinConfig.default()
-    return np.array([twin.servo_for(j).no_load_speed for j in arm.joint_names])
 
 
 class HilSource(CommandSource):
@@ -254,13 +252,16 @@ class HilSource(CommandSource):
 
     # --- CommandSource ----------------------------------------------------------------------
     def start_pose(self, arms: Mapping[str, ArmModel]) -> dict[str, FloatArray]:
+        """Both arms start at their home pose."""
         return {name: arm.home for name, arm in arms.items()}
 
     @property
     def done(self) -> bool:
+        """True once the run should end (the handshake is over, or the duration is up)."""
         return self._ended
 
     def step(self, frame: Frame) -> Command:
+        """This frame's commands: the operator's arm, the partner's arm and both grippers."""
         t = frame.t
         self._t = t
         hs = self.handshake
@@ -269,6 +270,7 @@ class HilSource(CommandSource):
         if op_arm.error is not None and not hs.engaged:
             # Lost with no handshake under way, or after the partner's slow retreat.
             raise op_arm.error
+        op_arm.feel(hs.in_contact)  # a synthetic person closes its hand on the partner's
         op = op_arm.step(frame)
         if op_arm.error is not None and not hs.engaged:
             raise op_arm.error
@@ -295,10 +297,13 @@ class HilSource(CommandSource):
         ex["hil/input_age_s"] = op.input_age_s
         if self._finished(t):
             self._ended = True
+        grips = {partner_name: step.grip_command}
+        if op.grip_command is not None:  # else the person's gripper keeps its last command
+            grips[op_name] = op.grip_command
         return Command({op_name: q_op, partner_name: q_p},
                        {op_name: op.hand_target, partner_name: step.target.position},
                        hs.phase_labels(), {op_name: op.step_us, partner_name: partner_us},
-                       hs.tags)
+                       hs.tags, grips)
 
     def _finished(self, t: float) -> bool:
         hs = self.handshake
@@ -309,9 +314,16 @@ class HilSource(CommandSource):
         if hs.done:
             return True
         end = self.operator.input_duration_s
-        return math.isfinite(end) and t > end + IDLE_GRACE_S and not hs.engaged
+        if not math.isfinite(end):
+            return False
+        if hs.engaged and t > end + STUCK_GRACE_S:
+            log.warning("the person's input ended %.1f s ago and the partner has not let go: "
+                        "ending the run", t - end)
+            return True
+        return t > end + IDLE_GRACE_S and not hs.engaged
 
     def sent(self, frame: Frame, sent: Mapping[str, FloatArray], sent_ns: int) -> None:
+        """Keep what went out (the partner's speeds) and pass it on to the operator's arm."""
         prev = self._last_sent.get(self.partner_name)
         now = np.asarray(sent[self.partner_name], dtype=np.float64)
         if prev is not None:
@@ -320,7 +332,8 @@ class HilSource(CommandSource):
         self.operator.sent(frame, dict(sent), sent_ns)
 
     def extras(self, frame: Frame) -> Extras:
+        """The operator's ``operator/...`` and the partner's ``hil/...`` series for this frame."""
         return {**self.operator.extras(), **self._extras}
 
 
-__all__ = ["IDLE_GRACE_S", "REFUSED_LINGER_S", "HilSource", "PersonHandshake", "no_load_speeds"]
+__all__ = ["IDLE_GRACE_S", "REFUSED_LINGER_S", "STUCK_GRACE_S", "HilSource", "PersonHandshake"]

@@ -1,5 +1,7 @@
-"""A person shakes hands with the robot, end to end: operator source, both arms, frame runner,
-report (with its ``synchrony`` section), recording.
+"""A person shakes hands with the robot, end to end: the run, its report and recording.
+
+The operator source, both arms, the frame runner, the report (with its ``synchrony`` and
+``grip`` sections) and the recording.
 
 Everything that can be checked is checked before anything opens: the scene and the partner's
 settings, the operator's spec and its teleoperation settings (a pattern, an address, a key file,
@@ -31,19 +33,20 @@ from hs_robot.controllers import make_controller
 from hs_robot.errors import ConfigError
 from hs_robot.hal import Hal, SafeStopResult, make_backend
 from hs_robot.handshake.character import Character
-from hs_robot.handshake.hil import HilSource, PersonHandshake, no_load_speeds
+from hs_robot.handshake.grip import grip_summary
 from hs_robot.handshake.metrics import quantiles, shake_errors_mm, side_view_angles_deg
 from hs_robot.handshake.model import plan_handshake
-from hs_robot.handshake.operator import (
+from hs_robot.handshake.person.interaction import HilSource, PersonHandshake
+from hs_robot.handshake.person.operator import (
     OperatorArm,
     OperatorSpec,
     parse_operator,
     synthetic_source,
 )
-from hs_robot.handshake.partner import PartnerConfig
+from hs_robot.handshake.person.partner import PartnerConfig, no_load_speeds
+from hs_robot.handshake.person.synchrony import synchrony
 from hs_robot.handshake.phases import Phase
 from hs_robot.handshake.run import SIDES, HandshakeSettings, check_outputs
-from hs_robot.handshake.synchrony import synchrony
 from hs_robot.loop import FrameRunner, RunnerConfig, RunResult
 from hs_robot.outputs import OutputResults, write_json
 from hs_robot.recording import Recorder, save_recording
@@ -108,6 +111,7 @@ class PersonSettings:
 
     @property
     def partner_side(self) -> str:
+        """The partner's side, the other one."""
         return SIDES[1 - SIDES.index(self.operator_side)]
 
     def teleop_settings(self) -> TeleopSettings:
@@ -162,12 +166,21 @@ class PersonRun:
 
     @property
     def outcome(self) -> str:
+        """How the handshake ended (the report's ``outcome``)."""
         return str(self.report["outcome"])
 
 
 def open_person(settings: PersonSettings, person: Character, reach_to: Any) -> OperatorSource:
-    """The operator source the settings name, opened; a synthetic person reaches from the
-    arm's rest to ``reach_to`` (3,) [m, world] (its grip at the planned contact).
+    """The operator source the settings name, opened.
+
+    Args:
+        settings: the run's settings (the operator's spec and teleoperation settings).
+        person: the operator's character.
+        reach_to: (3,) where a synthetic person reaches from the arm's rest [m, world] (its grip
+            anchor at the planned contact).
+
+    Returns:
+        The open source (a synthetic person in-process; a leader or a pose listener).
     """
     spec = settings.spec()
     if spec.kind == "synthetic":
@@ -181,9 +194,11 @@ def open_person(settings: PersonSettings, person: Character, reach_to: Any) -> O
 
 
 def neutral_reach(left: Character, right: Character, person: str) -> Any:
-    """(3,) where a synthetic person reaches [m, world]: its grip at the contact planned as
-    between two equally dominant characters (the middle), whatever the characters' dominance,
-    so a partner's dominance never changes what the person does.
+    """Where a synthetic person reaches [m, world], shape (3,).
+
+    Its grip anchor at the contact planned as between two equally dominant characters (the
+    middle), whatever the characters' dominance, so a partner's dominance never changes what
+    the person does.
     """
     neutral = [Character(c.name, c.arm, {**c.traits, "dominance": 0.5}) for c in (left, right)]
     return plan_handshake(neutral[0], neutral[1]).targets[person].position
@@ -197,17 +212,24 @@ def run_person_handshake(
     plot_path: str | Path | None = None,
     operator: OperatorSource | None = None,
 ) -> PersonRun:
-    """Run a handshake between a person and the partner; write the requested outputs (also
-    after a fault).
+    """Run a handshake between a person and the partner; write the outputs (also after a fault).
 
     Args:
         settings: what to run.
-        report_path, record_path, plot_path: the outputs.
+        report_path: where to write the report (JSON), or None.
+        record_path: where to write the recording (``.npz``), or None.
+        plot_path: where to write the plot (PNG), or None.
         operator: an operator source to use instead of the one the settings name (its kind must
             be the follower's; it is closed at the end).
 
-    Raises (before anything moves): ConfigError, InteractionError (no common contact),
-    BackendError (an operator source or an arm that cannot connect).
+    Returns:
+        The report, the recording, how the loop ended, the source and what was written.
+
+    Raises:
+        ConfigError: bad settings or output paths (before anything moves).
+        InteractionError: no common point of contact (before anything moves).
+        BackendError: an operator source or an arm that cannot connect (before anything
+            moves).
     """
     check_outputs(report_path, record_path, plot_path)
     sc = settings.scene
@@ -235,7 +257,7 @@ def run_person_handshake(
             settings, person, neutral_reach(left, right, person.name))
         stack.enter_context(op)
         teleop = TeleopSource(op, follower, person.name, tsettings.teleop_config(), clock=clock)
-        op_arm = OperatorArm(teleop, person.arm, cfg.dt, pcfg.lag)
+        op_arm = OperatorArm(teleop, person.arm, cfg.dt, pcfg.lag, grip_n=person.grip_n)
         handshake = PersonHandshake(person, partner, plan, cfg.dt, pcfg)
         source = HilSource(op_arm, handshake, controller, arms, speed_cap=cap,
                            duration_s=settings.duration_s)
@@ -386,9 +408,23 @@ def build_report(settings: PersonSettings, characters: tuple[Character, Characte
         "safe_stop": None if hal.safe_stop_result is None else hal.safe_stop_result.as_dict(),
         "python": platform.python_version(),
     }
+    report["grip"] = grip_summary(rec, (left.name, right.name))
     for key, value in extras.items():
-        report.setdefault(key, value)
+        if key == "grip" and isinstance(value, Mapping):  # the twin's contacts refine it
+            report["grip"] = _merged(report["grip"], value)
+        else:
+            report.setdefault(key, value)
     out: dict[str, Any] = _finite(report)
+    return out
+
+
+def _merged(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` updated with ``extra``, tables merged key by key."""
+    out = dict(base)
+    for key, value in extra.items():
+        old = out.get(key)
+        out[key] = (_merged(old, value) if isinstance(old, Mapping) and isinstance(value, Mapping)
+                    else value)
     return out
 
 
