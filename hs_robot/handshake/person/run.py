@@ -48,7 +48,7 @@ from hs_robot.handshake.person.synchrony import synchrony
 from hs_robot.handshake.phases import Phase
 from hs_robot.handshake.run import SIDES, HandshakeSettings, check_outputs
 from hs_robot.loop import FrameRunner, RunnerConfig, RunResult
-from hs_robot.outputs import OutputResults, write_json
+from hs_robot.outputs import OutputResults, json_safe, write_json
 from hs_robot.recording import Recorder, save_recording
 from hs_robot.teleop.command import OperatorSource
 from hs_robot.teleop.engage import EngageConfig
@@ -414,7 +414,7 @@ def build_report(settings: PersonSettings, characters: tuple[Character, Characte
             report["grip"] = _merged(report["grip"], value)
         else:
             report.setdefault(key, value)
-    out: dict[str, Any] = _finite(report)
+    out: dict[str, Any] = json_safe(report)
     return out
 
 
@@ -440,17 +440,6 @@ def _latency(values: list[float]) -> dict[str, Any]:
 
     return latency_summary_ms(values)
 
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, np.floating):
-        return _finite(float(obj))
-    return obj
 
 
 __all__ = ["SCHEMA", "PersonRun", "PersonSettings", "build_report", "partner_speeds",
