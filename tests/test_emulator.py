@@ -734,6 +734,10 @@ def test_emulator_processes_serve_every_bus_in_its_own_process() -> None:
         live = emu.stats()
         assert live["left"].dropped >= 1 and live["right"].dropped == 0
         assert live["right"].packets >= 1 and all(c > 0 for c in emu.cpu_s().values())
+        # Every reply written is counted with how late it left (never early: >= 0).
+        assert live["right"].replies_written >= 1
+        assert live["right"].reply_late_s >= 0.0
+        assert 0.0 <= live["right"].reply_late_max_s <= live["right"].reply_late_s
     finally:
         emu.stop()
     assert not emu.running and emu.stats()["left"].packets >= live["left"].packets
@@ -779,3 +783,18 @@ def test_bus_sync_write_sends_the_sdk_group_sync_write_bytes() -> None:
     assert pkt.crc_ok and b"\xff\xff\xfd\xfd" in ours_stuffed[7:]
     assert pkt.params == struct.pack("<HH", A["goal_position"], 4) + b"".join(
         bytes((i,)) + (v & 0xFFFFFFFF).to_bytes(4, "little") for i, v in stuffed.items())
+
+
+def test_spin_wait_never_hands_a_reply_over_early() -> None:
+    """With ``spin_wait`` a bus returns from waiting for a reply's time at that time or later,
+    never before, and its sleep margin stays inside its bounds, whatever the scheduler does."""
+    bus = EmulatedBus("spin", 1_000_000, [], lock=threading.RLock(), clock=time.monotonic,
+                      t0=0.0, latency_s=1e-3, spin_wait=True)
+    plain = EmulatedBus("plain", 1_000_000, [], lock=threading.RLock(), clock=time.monotonic,
+                        t0=0.0, latency_s=1e-3)
+    for b in (bus, plain):
+        for k in range(60):
+            deliver = time.monotonic() + (k % 4) * 250e-6
+            late = b._wait_until(deliver)
+            assert time.monotonic() >= deliver and late >= 0.0
+    assert 0.0 <= bus._margin_s <= 300e-6

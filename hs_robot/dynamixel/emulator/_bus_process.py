@@ -32,7 +32,8 @@ def _serve_one_bus() -> int:
         emu = Emulator(job["config"], faults=[Fault(**f) for f in job["faults"]],
                        latency_ms=job["latency_ms"], seed=job["seed"],
                        apply_config=job["apply_config"], buses=[bus],
-                       motion=job.get("motion"), jaw_obstacles=job.get("jaw_obstacles"))
+                       motion=job.get("motion"), jaw_obstacles=job.get("jaw_obstacles"),
+                       spin_wait=True)  # this process serves one bus: nothing else waits
         port = emu.start(t0=job["t0"])[bus]
     except Exception as exc:  # the parent raises it
         print(json.dumps({"error": f"{type(exc).__name__}: {exc}"}), flush=True)

@@ -6,8 +6,13 @@ replies' wire time at the line's baud rate (10 bits per byte), each replying ser
 Time, and the USB adapter's latency timer. That time counts from when the instruction's bytes
 arrived, not from when the emulator has finished with them, so its own processing is absorbed in
 the modelled delay (as a servo's is in its return delay) instead of added to it; the thread then
-sleeps until the reply is due, with a 1 us timer slack. A servo only hears the host when the
-host's line speed (set on the pty by the serial driver) equals the servo's Baud Rate register.
+sleeps until the reply is due, with a 1 us timer slack. A sleep on a virtual machine still wakes
+~40-160 us late (measured on the 2-core development VM: median 65 us), which a real adapter does
+not add; with ``spin_wait`` the thread therefore sleeps until a margin before the reply is due
+and spins the rest (the margin follows the 75th percentile of the sleeps' lateness), so replies
+leave on time, never early. Every reply's lateness is counted in :class:`BusStats`. A servo only
+hears the host when the host's line speed (set on the pty by the serial driver) equals the
+servo's Baud Rate register.
 """
 
 from __future__ import annotations
@@ -50,6 +55,11 @@ _SPEEDS = {getattr(termios, name): int(name[1:]) for name in dir(termios)
 _PARTIAL_TIMEOUT_S = 0.1
 #: prctl option (linux/prctl.h) setting the calling thread's timer slack [ns].
 _PR_SET_TIMERSLACK = 29
+#: ``spin_wait``: the share of sleeps that should wake before the reply is due, the margin's
+#: step per reply [s] and its bounds [s] (a loaded machine must not turn into a busy loop).
+_SPIN_QUANTILE = 0.75
+_SPIN_STEP_S = 4e-6
+_SPIN_MARGIN_S = (0.0, 300e-6)
 
 
 def fine_timer_slack() -> None:
@@ -78,6 +88,10 @@ class BusStats:
     corrupted: int = 0
     bytes_in: int = 0
     bytes_out: int = 0
+    #: Replies written, and how late after their modelled time in total and at most [s].
+    replies_written: int = 0
+    reply_late_s: float = 0.0
+    reply_late_max_s: float = 0.0
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -108,12 +122,15 @@ class EmulatedBus:
         latency_s: modelled USB latency timer [s].
         faults: faults for this bus.
         rng: random source for the drop/crc faults.
+        spin_wait: spin the last part of the wait for a reply's time (see the module
+            docstring); for a bus with a process of its own (a spinning thread would hold the
+            interpreter lock other threads need).
     """
 
     def __init__(self, name: str, baud: int, servos: Sequence[EmulatedServo], *,
                  lock: threading.RLock, clock: Callable[[], float], t0: float,
                  latency_s: float, faults: Sequence[Fault] = (),
-                 rng: random.Random | None = None) -> None:
+                 rng: random.Random | None = None, spin_wait: bool = False) -> None:
         self.name = name
         self.baud = baud
         self.servos = list(servos)
@@ -137,6 +154,8 @@ class EmulatedBus:
         self._event_faults = any(f.kind in ("silent", "overload") for f in self.faults)
         self._rate_faults_on = any(f.kind in ("drop", "crc") for f in self.faults)
         self._fault_index = {id(f): i for i, f in enumerate(self.faults)}
+        self.spin_wait = spin_wait
+        self._margin_s = 50e-6  # how long before a reply is due the sleep ends (spin_wait)
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -218,10 +237,38 @@ class EmulatedBus:
         out, deliver = self.schedule(pkt, now, baud)
         if not out:
             return
-        delay = deliver - self._clock()
+        late = self._wait_until(deliver)
+        self._write(out)
+        st = self.stats
+        st.replies_written += 1
+        st.reply_late_s += late
+        if late > st.reply_late_max_s:
+            st.reply_late_max_s = late
+
+    def _wait_until(self, deliver: float) -> float:
+        """Return at ``deliver`` [s, on the clock], never before; how late it returned [s]."""
+        clock = self._clock
+        if not self.spin_wait:
+            delay = deliver - clock()
+            if delay > 0:
+                time.sleep(delay)
+            return max(clock() - deliver, 0.0)
+        margin = self._margin_s
+        wake = deliver - margin
+        delay = wake - clock()
         if delay > 0:
             time.sleep(delay)
-        self._write(out)
+            # A stochastic quantile estimate of the sleep's lateness: the margin rises when the
+            # sleep overslept the reply's time and falls a third as fast when it woke early.
+            lo, hi = _SPIN_MARGIN_S
+            if clock() - wake > margin:
+                margin = min(margin + _SPIN_STEP_S * _SPIN_QUANTILE, hi)
+            else:
+                margin = max(margin - _SPIN_STEP_S * (1.0 - _SPIN_QUANTILE), lo)
+            self._margin_s = margin
+        while (t := clock()) < deliver:
+            pass
+        return t - deliver
 
     def schedule(self, pkt: Packet, now: float, baud: int) -> tuple[bytes, float]:
         """Act on one instruction whose bytes reached the emulator at ``now`` [s].

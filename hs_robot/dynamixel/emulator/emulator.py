@@ -59,6 +59,10 @@ class Emulator:
         jaw_obstacles: arm name (``*``: every arm not named) -> gripper angle [rad] at which
             something sits in that arm's jaw (the partner's hand): closing, the horn stops
             there and presses with Goal Current (:mod:`hs_robot.dynamixel.emulator.contact`).
+        spin_wait: spin the last part of each wait for a reply's time instead of sleeping
+            through it, so replies leave on time rather than a timer wake-up late (see
+            :mod:`hs_robot.dynamixel.emulator.bus`); for one bus per process, where no other
+            thread needs the interpreter lock meanwhile.
     """
 
     def __init__(
@@ -74,6 +78,7 @@ class Emulator:
         buses: Sequence[str] | None = None,
         motion: str | None = None,
         jaw_obstacles: Mapping[str, float] | None = None,
+        spin_wait: bool = False,
     ) -> None:
         if isinstance(config, FirmwareConfig):
             self.config = config
@@ -110,6 +115,7 @@ class Emulator:
                     for sc, t in zip(arm_servos.joints, starting_ticks(hand)):
                         self._start_ticks.setdefault((arm_servos.bus, sc.id), t)
         self.jaw_obstacles = self._check_obstacles(jaw_obstacles or {})
+        self.spin_wait = spin_wait
         self._clock = time.monotonic
         self.t0 = 0.0
         self._buses: dict[str, EmulatedBus] = {}
@@ -204,7 +210,8 @@ class Emulator:
                 bus = EmulatedBus(
                     name, bus_cfg.baud, servos, lock=lock, clock=self._clock, t0=self.t0,
                     latency_s=self.latency_ms / 1000.0,
-                    faults=[f for f in self.faults if f.bus == name], rng=rng)
+                    faults=[f for f in self.faults if f.bus == name], rng=rng,
+                    spin_wait=self.spin_wait)
                 self._ports[name] = bus.open()
                 self._buses[name] = bus
             for bus in self._buses.values():
