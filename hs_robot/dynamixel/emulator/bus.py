@@ -212,6 +212,10 @@ class EmulatedBus:
                 return
             if master not in ready:
                 continue
+            # The times count from ``now``, so this thread's work can wait: where it was woken
+            # on the core of a host still writing (its other buses' packets), the host goes on
+            # first instead of waiting out this packet's processing.
+            os.sched_yield()
             try:
                 data = os.read(master, 4096)
             except BlockingIOError:
