@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -54,7 +55,7 @@ from hs_robot.dynamixel.config import (
     load_firmware_config,
     load_ports_file,
 )
-from hs_robot.dynamixel.cycle import arm_watchdog, read_all, read_ticks, write_goals
+from hs_robot.dynamixel.cycle import arm_watchdog, read_all, read_ticks, write_all_goals
 from hs_robot.dynamixel.grip_force import (
     force_from_current,
     goal_current,
@@ -378,16 +379,18 @@ class DynamixelBackend(Backend):
         for arm_name, t in targets.items():
             if arm_name not in self.arms:
                 raise BackendError(f"dynamixel: no arm {arm_name!r}")
-            v = np.asarray(t, dtype=np.float64)
-            if v.shape != (self._n[arm_name],) or not np.isfinite(v).all():
-                raise BackendError(f"dynamixel: bad target for {arm_name}: {v.tolist()}")
+            # Plain floats: numpy's per-call costs exceed the arithmetic on a handful of joints.
+            v = t.tolist() if isinstance(t, np.ndarray) and t.ndim == 1 else np.asarray(
+                t, dtype=np.float64).tolist()
+            # The sum of finite floats is finite (short of 1e308 rad, no joint angle either).
+            if len(v) != self._n[arm_name] or not math.isfinite(sum(v)):
+                raise BackendError(f"dynamixel: bad target for {arm_name}: {v}")
             bus_goals = goals[self.config.arms[arm_name].bus]
-            for slot, rad in zip(self._chains[arm_name], v.tolist()):
+            for slot, rad in zip(self._chains[arm_name], v):
                 bus_goals[slot.servo.id] = slot.servo.goal_ticks(rad)
         # A sync write has no replies: each bus's packet is handed to its port and not waited
-        # for, so the buses' wire time overlaps.
-        gather({name: functools.partial(write_goals, w, goals[name])
-                for name, w in self._workers.items()})
+        # for, so the buses' wire time overlaps; all are built before the first is written.
+        write_all_goals(self._workers, goals)
 
     # -- health ----------------------------------------------------------------------------
 

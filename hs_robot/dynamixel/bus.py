@@ -693,8 +693,20 @@ class DynamixelBus:
             BackendError: the layouts differ between the servos' models.
             HardwareFaultError: the port refused the packet, or the adapter stopped answering.
         """
-        if not values:
-            return
+        if values:
+            self.send_sync_write(name, tuple(values), self.sync_write_packet(name, values))
+
+    def sync_write_packet(self, name: str, values: Mapping[int, int]) -> bytes:
+        """The sync write :meth:`sync_write` sends for ``values`` (not empty), not yet sent.
+
+        A cycle builds every bus's packet first and then writes them back to back
+        (:func:`~hs_robot.dynamixel.cycle.write_all_goals`), so no bus's goals wait for
+        another's encoding.
+
+        Raises:
+            BackendError: the layouts differ between the servos' models, or the register is
+                read-only.
+        """
         ids = tuple(values)
         reg = self._write_plans.get((name, ids))
         if reg is None:  # checked once per register and ID list
@@ -706,13 +718,20 @@ class DynamixelBus:
             if not reg.writable:
                 raise BackendError(f"{self._where()}: register {name} is read-only")
             self._write_plans[(name, ids)] = reg
-        port, _ = self._require(sdk_call=False)
         size, encode = reg.size, reg.encode
         params = bytearray((reg.address & 0xFF, reg.address >> 8, size & 0xFF, size >> 8))
         for i, v in values.items():
             params.append(i)
             params += encode(int(v)).to_bytes(size, "little")
-        packet = build_instruction(BROADCAST_ID, Instruction.SYNC_WRITE, params)
+        return build_instruction(BROADCAST_ID, Instruction.SYNC_WRITE, params)
+
+    def send_sync_write(self, name: str, ids: Sequence[int], packet: bytes) -> None:
+        """Write a packet of :meth:`sync_write_packet` to the port (no replies).
+
+        Raises:
+            HardwareFaultError: the port refused the packet, or the adapter stopped answering.
+        """
+        port, _ = self._require(sdk_call=False)
         self.stats.writes += 1
         if port.is_using:
             result = COMM_PORT_BUSY

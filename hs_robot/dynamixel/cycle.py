@@ -69,4 +69,29 @@ def write_goals(w: BusWorker, goals: Mapping[int, int]) -> None:
         arm_watchdog(w)
 
 
-__all__ = ["arm_watchdog", "read_all", "read_ticks", "write_goals"]
+def write_all_goals(workers: Mapping[str, BusWorker],
+                    goals: Mapping[str, Mapping[int, int]]) -> None:
+    """Goal Position on every bus: every packet is built, then all are written back to back.
+
+    Encoding one bus's packet between two writes would delay the later buses; and the first
+    write wakes that bus's adapter (on the emulator: its process, maybe on this core), so the
+    less there is to do after it, the sooner every bus has its goals.
+
+    Raises:
+        BackendError, HardwareFaultError: as :meth:`~hs_robot.dynamixel.bus.DynamixelBus.
+            sync_write`; every bus is tried before the errors are raised together.
+    """
+    packets = gather({name: functools.partial(workers[name].bus.sync_write_packet,
+                                              "goal_position", g)
+                      for name, g in goals.items() if g})
+    gather({name: functools.partial(_send_goals, workers[name], tuple(goals[name]), pkt)
+            for name, pkt in packets.items()})
+
+
+def _send_goals(w: BusWorker, ids: tuple[int, ...], packet: bytes) -> None:
+    w.bus.send_sync_write("goal_position", ids, packet)
+    if not w.watchdog_armed:
+        arm_watchdog(w)
+
+
+__all__ = ["arm_watchdog", "read_all", "read_ticks", "write_all_goals", "write_goals"]
