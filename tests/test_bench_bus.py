@@ -57,8 +57,8 @@ def test_bench_reports_rate_limit_and_ratio_for_two_buses(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """With no ports file the bench starts the emulator itself (one process per bus), runs both
     arms on the default two buses, and reports loop_hz, limit_hz (the slowest bus's limit for
-    that configuration) and their ratio, with per-bus detail, the bus processes' CPU time and no
-    failed read."""
+    that configuration) and their ratio, with per-bus detail (the emulator's reply lateness too),
+    the bus processes' CPU time and no failed read."""
     r = _run(tmp_path)
     assert r["emulator"] == "one process per bus"
     assert r["cpu_ms_per_cycle"]["emulator"] > 0.0
@@ -75,6 +75,7 @@ def test_bench_reports_rate_limit_and_ratio_for_two_buses(
         assert b["servos"] == 6 and b["bytes_per_cycle"] == expected.bytes
         assert b["limit_hz"] == pytest.approx(expected.hz)
         assert b["read_failures"] == 0 and b["reads"] >= r["cycles"]
+        assert b["emulator_reply_late_ms"] >= 0.0  # replies never leave before their time
     assert limit == pytest.approx(min(b["limit_hz"] for b in buses.values()))
     out = capsys.readouterr().out
     assert "limit" in out and "host CPU:" in out

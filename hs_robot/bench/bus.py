@@ -16,6 +16,11 @@ a thread of this process, sharing its interpreter lock with the host); its CPU t
 reported, so a bottleneck in the emulator shows as such. With a ports file, any emulator or real
 hardware behind those ports is measured.
 
+Each bus of an emulator started here also reports ``emulator_reply_late_ms``: how long after
+its modelled time the emulator wrote a reply, on average (time the emulator adds that hardware
+would not; a timer wake-up, about 0.06 ms on a virtual machine, before the bus processes spun
+the last part of the wait).
+
 ``host_cpu_ms_per_cycle`` is the CPU time the host side (this process, without the threads of an
 in-process emulator) spends per cycle: on a machine whose cores the emulator shares, it is the
 other half of what decides the ratio.
@@ -168,6 +173,13 @@ def _emulator_cpu_s(emu: Any) -> float:
     return sum(emu.cpu_s().values()) if isinstance(emu, EmulatorProcesses) else 0.0
 
 
+def _emulator_replies(emu: Any) -> dict[str, tuple[int, float]]:
+    """(replies written, their total lateness [s]) per bus of an emulator started here."""
+    if emu is None:
+        return {}
+    return {name: (st.replies_written, st.reply_late_s) for name, st in emu.stats().items()}
+
+
 def measure(
     *,
     config: str | None = None,
@@ -221,6 +233,7 @@ def measure(
             for _ in range(20):  # warm-up: caches, first-call costs
                 hal.send(hal.read())
             stats0 = backend.bus_stats()
+            late0 = _emulator_replies(emu)
             emu_cpu0 = _emulator_cpu_s(emu)
             cpu0 = _thread_cpu_s()
             proc0 = time.process_time()
@@ -237,6 +250,7 @@ def measure(
             proc = time.process_time() - proc0
             cpu = _cpu_groups(cpu0, _thread_cpu_s())
             stats = backend.bus_stats()
+            late = _emulator_replies(emu)
             in_process_emulator = cpu["emulator"]
             cpu["emulator"] += _emulator_cpu_s(emu) - emu_cpu0
     cycles = len(cycle_s)
@@ -266,6 +280,12 @@ def measure(
             "read_retries": st["read_retries"] - before["read_retries"],
             "read_failures": st["read_failures"] - before["read_failures"],
         }
+        if name in late and name in late0:
+            n = late[name][0] - late0[name][0]
+            # How long after its modelled time the emulator wrote a reply, on average: time the
+            # emulator adds that real hardware would not.
+            buses[name]["emulator_reply_late_ms"] = (
+                (late[name][1] - late0[name][1]) / n * 1e3 if n > 0 else 0.0)
     limit_hz = min(lim.hz for lim in limits)
     ms = np.array(cycle_s) * 1e3
     machine = machine_info()
@@ -304,14 +324,17 @@ def format_report(r: Mapping[str, Any]) -> str:
         f"  host CPU: {r['host_cpu_ms_per_cycle']:.3f} ms per cycle",
         "  CPU [ms/cycle]: " + "  ".join(f"{k} {v:.2f}" for k, v in
                                          r["cpu_ms_per_cycle"].items()) + f"  ({r['cores']} cores)",
-        "  bus     N  baud      read   bytes  limit ms  limit Hz  reads  retries  failures",
+        "  bus     N  baud      read   bytes  limit ms  limit Hz  reads  retries  failures"
+        "  emu late ms",
     ]
     for name, b in r["buses"].items():
         mode = "fast" if b["fast_sync_read"] else "sync"
+        late = b.get("emulator_reply_late_ms")
         lines.append(
             f"  {name:<6} {b['servos']:>2}  {b['baud']:<8}  {mode:<5}"
             f"  {b['bytes_per_cycle']:>5}  {b['limit_cycle_ms']:>8.2f}  {b['limit_hz']:>8.0f}"
-            f"  {b['reads']:>5}  {b['read_retries']:>7}  {b['read_failures']:>8}")
+            f"  {b['reads']:>5}  {b['read_retries']:>7}  {b['read_failures']:>8}"
+            f"  {'-' if late is None else f'{late:.3f}':>11}")
     return "\n".join(lines)
 
 
