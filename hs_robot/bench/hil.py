@@ -12,9 +12,11 @@ tests; issue 11 section 5):
   less, for a peak hand speed of at most :data:`PEAK_SPEED_MPS` (people shake smaller the
   faster they shake; a 40 mm shake at 5 Hz would ask 1.3 m/s of a desk arm);
 - **delay**: the same people at every frequency with a 60 ms input delay (a camera-driven pose;
-  the synthetic person stamps its commands with the capture time), the partner synchronising
-  with the person (predicting over the input latency too), on both backends; and at 3 Hz with
-  the partner synchronising with the hand, for contrast;
+  the synthetic person stamps its commands with the capture time), on both backends: with the
+  prediction on the operator's side (the default; :mod:`hs_robot.handshake.person.prediction`)
+  and the partner synchronising with the hand it holds, and without it, the partner
+  synchronising with the person (predicting over the input latency with its own shake); and at
+  3 Hz with neither, for contrast. Each is judged against the person's own input;
 - **dominance**: a person at 3 Hz with dominance 0.5, the partner preferring 2 Hz and sweeping its
   dominance 0 -> 1 (mock): its locked frequency and its point of contact;
 - **speed**: every run's partner joint speeds against 50 % of each servo's no-load speed;
@@ -23,7 +25,8 @@ tests; issue 11 section 5):
 
 Targets (issue 11): lock within 2 cycles, |df| <= 0.15 Hz after lock, relative phase RMS <= 20
 deg, PLV >= 0.9, separation <= 10 mm mean; with 60 ms delay, phase RMS <= 30 deg against the
-person; dominance monotone; partner joints <= 50 % of no-load.
+person (with the default settings: the prediction on); dominance monotone; partner joints
+<= 50 % of no-load. The operator arm's joint speeds are reported too (the prediction moves it).
 """
 
 from __future__ import annotations
@@ -80,11 +83,13 @@ def person_spec(hz: float, *, chirp: float = 0.0, delay_ms: float = 0.0, seed: i
             f"noise_mm={NOISE_MM:g},delay_ms={delay_ms:g},seed={seed}]")
 
 
-def _run(backend: str, spec: str, *, sync_to: str = "hand", dominance: tuple[float, float] = (
-        0.5, 0.5), preferred_hz: float = 2.0, rate_hz: float = RATE_HZ) -> dict[str, Any]:
+def _run(backend: str, spec: str, *, sync_to: str = "hand", predict: bool = True,
+         dominance: tuple[float, float] = (0.5, 0.5), preferred_hz: float = 2.0,
+         rate_hz: float = RATE_HZ) -> dict[str, Any]:
     from dataclasses import replace
 
     from hs_robot.handshake.person.partner import PartnerConfig
+    from hs_robot.handshake.person.prediction import PredictionConfig
     from hs_robot.handshake.person.run import PersonSettings, run_person_handshake
     from hs_robot.handshake.run import HandshakeSettings
 
@@ -92,19 +97,24 @@ def _run(backend: str, spec: str, *, sync_to: str = "hand", dominance: tuple[flo
                               dominance=dominance, shake_hz=preferred_hz)
     partner = replace(PartnerConfig(), sync_to=sync_to, preferred_hz=preferred_hz)
     t0 = time.perf_counter()
-    run = run_person_handshake(PersonSettings(scene=scene, operator=spec, partner=partner))
+    prediction = replace(PredictionConfig(), enabled=predict)
+    run = run_person_handshake(PersonSettings(scene=scene, operator=spec, partner=partner,
+                                              prediction=prediction))
     r = run.report
     s = r["synchrony"]
     speeds = r["partner"]["speeds"]
     g = r["grip"]
     return {
-        "backend": backend, "person": spec, "sync_to": sync_to, "outcome": r["outcome"],
+        "backend": backend, "person": spec, "sync_to": sync_to, "predict": predict,
+        "prediction": r["operator"]["prediction"], "outcome": r["outcome"],
         "fault": r["fault"], "synchrony": s, "contact_point_m": r["contact_point_m"],
         "pull": r["partner"]["pull"], "reaction_ms": s["reaction_ms"],
         "loop_latency_ms": r["partner"]["loop_latency_s"] * 1e3,
         "joint_fraction_of_no_load": {k: v["fraction_of_no_load"]
                                       for k, v in speeds["joints"].items()},
         "max_joint_fraction_of_no_load": speeds["max_fraction_of_no_load"],
+        "operator_max_joint_fraction_of_no_load":
+            r["operator"]["speeds"]["max_fraction_of_no_load"],
         "grip": {"force_median_n": g["force_n"]["median"], "force_target_n": g["force_target_n"],
                  "contact_fraction": g.get("contact_fraction"), "slip_mm": g.get("slip_mm"),
                  "palm_force_median_n": (g.get("palm_force_n") or {}).get("median")},
@@ -119,8 +129,9 @@ def _meets(row: dict[str, Any], *, delay: bool = False) -> dict[str, bool]:
     def le(v: Any, limit: float) -> bool:
         return v is not None and v <= limit
 
-    if delay:
-        ok["phase_rms_deg"] = le(s["phase_rms_deg"], TARGETS["delay_phase_rms_deg_max"])
+    if delay:  # against the person, whatever the partner synchronised with
+        ok["phase_rms_deg"] = le(s["versus"]["person"]["phase_rms_deg"],
+                                 TARGETS["delay_phase_rms_deg_max"])
         return ok
     ok["lock_cycles"] = le(s["lock_cycles"], TARGETS["lock_cycles_max"])
     ok["freq_error_hz"] = le(s["freq_error_hz"], TARGETS["freq_error_hz_max"])
@@ -177,11 +188,13 @@ def measure(*, backends: Sequence[str] = BACKENDS,
                              {"backend": b, "spec": person_spec(hz, chirp=chirp, seed=seed)}))
     for b in backends:
         for hz in frequencies:
-            plan.append((f"delay {b} {hz:g} Hz sync to person",
-                         {"backend": b, "sync_to": "person",
-                          "spec": person_spec(hz, delay_ms=DELAY_MS, seed=seed)}))
-        plan.append((f"delay {b} 3 Hz sync to hand",
-                     {"backend": b, "sync_to": "hand",
+            spec = person_spec(hz, delay_ms=DELAY_MS, seed=seed)
+            plan.append((f"delay {b} {hz:g} Hz sync to hand, predict on",
+                         {"backend": b, "sync_to": "hand", "predict": True, "spec": spec}))
+            plan.append((f"delay {b} {hz:g} Hz sync to person, predict off",
+                         {"backend": b, "sync_to": "person", "predict": False, "spec": spec}))
+        plan.append((f"delay {b} 3 Hz sync to hand, predict off",
+                     {"backend": b, "sync_to": "hand", "predict": False,
                       "spec": person_spec(3.0, delay_ms=DELAY_MS, seed=seed)}))
     for d in dominance:
         plan.append((f"dominance {d:g}",
@@ -196,7 +209,7 @@ def measure(*, backends: Sequence[str] = BACKENDS,
             row["meets"] = _meets(row)
             grid.append(row)
         elif label.startswith("delay"):
-            row["meets"] = _meets(row, delay=row["sync_to"] == "person")
+            row["meets"] = _meets(row, delay=True)
             delay.append(row)
         else:
             row["dominance"] = float(label.split()[1])
@@ -255,9 +268,15 @@ def _summary(grid: list[dict[str, Any]], delay: list[dict[str, Any]]) -> dict[st
         vals = [r["synchrony"][key] for r in rows if r["synchrony"][key] is not None]
         return best(vals) if vals else None
 
+    def vs_person(rows: list[dict[str, Any]]) -> Any:
+        vals = [v for r in rows
+                if (v := r["synchrony"]["versus"]["person"]["phase_rms_deg"]) is not None]
+        return max(vals) if vals else None
+
     seps = [r["synchrony"]["separation_mm"]["mean"] for r in grid
             if r["synchrony"]["separation_mm"]["mean"] is not None]
-    person = [r for r in delay if r["sync_to"] == "person"]
+    predicted = [r for r in delay if r["predict"]]
+    partner_only = [r for r in delay if not r["predict"] and r["sync_to"] == "person"]
     return {
         "grid_rows": len(grid),
         "grid_rows_meeting_every_target": sum(all(r["meets"].values()) for r in grid),
@@ -266,7 +285,12 @@ def _summary(grid: list[dict[str, Any]], delay: list[dict[str, Any]]) -> dict[st
         "phase_rms_deg_max": worst(grid, "phase_rms_deg"),
         "plv_min": worst(grid, "plv", min),
         "separation_mean_mm_max": max(seps) if seps else None,
-        "delay_phase_rms_deg_max": worst(person, "phase_rms_deg"),
+        "delay_phase_rms_deg_max": vs_person(predicted),
+        "delay_rows_meeting_target": sum(r["meets"]["phase_rms_deg"] for r in predicted),
+        "delay_rows": len(predicted),
+        "delay_phase_rms_deg_max_without_prediction": vs_person(partner_only),
+        "operator_joint_fraction_of_no_load_max": max(
+            (r["operator_max_joint_fraction_of_no_load"] for r in grid + delay), default=None),
         "grip_force_median_n": _span([r["grip"]["force_median_n"] for r in grid]),
         "grip_contact_fraction_min": min(
             (c for r in grid if (c := r["grip"]["contact_fraction"]) is not None), default=None),
@@ -307,8 +331,10 @@ def table(data: dict[str, Any]) -> str:
             f"{_f(r['grip']['force_median_n']) + ' / ' + _f(r['grip']['contact_fraction']):>18}  "
             + ("all ✓" if all(r["meets"].values()) else
                " ".join(f"{k} ✗" for k, v in r["meets"].items() if not v)))
-    lines += ["", f"{DELAY_MS:g} ms input delay",
-              f"{'backend':<7} {'person':>8} {'sync to':>8} {'phase vs ref [deg]':>18} "
+    lines += ["", f"{DELAY_MS:g} ms input delay (target: phase vs person <= "
+              f"{TARGETS['delay_phase_rms_deg_max']:g} deg with the prediction on)",
+              f"{'backend':<7} {'person':>8} {'sync to':>8} {'predict':>7} "
+              f"{'phase vs ref [deg]':>18} "
               f"{'vs hand [deg]':>13} {'vs person [deg]':>15} {'lag vs person [ms]':>18} "
               f"{'sep mean [mm]':>13}"]
     for r in data["delay"]:
@@ -316,11 +342,11 @@ def table(data: dict[str, Any]) -> str:
         v = s["versus"]
         lines.append(
             f"{r['backend']:<7} {r['label'].split()[2] + ' Hz':>8} {r['sync_to']:>8} "
-            f"{_f(s['phase_rms_deg'], '.1f'):>18} {_f(v['hand']['phase_rms_deg'], '.1f'):>13} "
+            f"{'on' if r['predict'] else 'off':>7} {_f(s['phase_rms_deg'], '.1f'):>18} "
+            f"{_f(v['hand']['phase_rms_deg'], '.1f'):>13} "
             f"{_f(v['person']['phase_rms_deg'], '.1f'):>15} "
             f"{_f(v['person']['lag_ms'], '.1f'):>18} {_f(s['separation_mm']['mean'], '.1f'):>13}"
-            + ("" if r["sync_to"] != "person" else
-               f"  {_mark(r['meets']['phase_rms_deg'])}"))
+            + f"  {_mark(r['meets']['phase_rms_deg'])}")
     d = data["dominance"]
     lines += ["", f"dominance sweep (person {d['person_hz']:g} Hz, dominance "
               f"{d['person_dominance']:g}; partner prefers {d['preferred_hz']:g} Hz)",
@@ -340,7 +366,11 @@ def table(data: dict[str, Any]) -> str:
               + f" (target <= 50 % {_mark(sp['within_target'])})"]
     sm = data["summary"]
     lines.append(f"grid rows meeting every target: {sm['grid_rows_meeting_every_target']} of "
-                 f"{sm['grid_rows']}")
+                 f"{sm['grid_rows']}; delay rows (prediction on) within "
+                 f"{TARGETS['delay_phase_rms_deg_max']:g} deg of the person: "
+                 f"{sm['delay_rows_meeting_target']} of {sm['delay_rows']}; operator joints "
+                 f"peak {_f((sm['operator_joint_fraction_of_no_load_max'] or 0) * 100, '.0f')} "
+                 "% of no-load")
     return "\n".join(lines)
 
 

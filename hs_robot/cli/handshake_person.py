@@ -41,6 +41,11 @@ def add_person_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sync-to", default="hand", metavar="hand|person",
                    help="the partner shakes in phase with the hand it holds (default) or with "
                    "the person (also predicting over the operator's input latency)")
+    g.add_argument("--predict-person", default="on", metavar="on|off",
+                   help="predict the person's shake over the input latency on the operator's "
+                   "side (hand-pose operators: a pose stream, the synthetic person): the "
+                   "operator's arm shows the person as they are now, not as the delayed input "
+                   "says (default on)")
     g.add_argument("--duration", metavar="S", help="stop after S seconds (default: when the "
                    "handshake is over)")
     g.add_argument("--listen", metavar="ADDR", help="operator:pose: listen on udp://HOST:PORT "
@@ -93,6 +98,7 @@ def person_settings(args: argparse.Namespace) -> PersonSettings:
 
     from hs_robot.cli.handshake import settings_from_args
     from hs_robot.handshake.person.partner import PartnerConfig
+    from hs_robot.handshake.person.prediction import PredictionConfig, parse_predict
     from hs_robot.handshake.person.run import PersonSettings
     from hs_robot.teleop.engage import EngageConfig
     from hs_robot.teleop.watchdog import WatchdogConfig
@@ -106,6 +112,7 @@ def person_settings(args: argparse.Namespace) -> PersonSettings:
     gap = float_arg(args.max_gap, "--max-gap")
     engage_time = float_arg(args.engage_time, "--engage-time")
     motion_scale = float_arg(args.operator_scale, "--operator-scale")
+    predict = parse_predict(str(args.predict_person))
     with flag_errors():
         partner = replace(PartnerConfig(), sync_to=args.sync_to, preferred_hz=scene.shake_hz)
         return PersonSettings(
@@ -115,7 +122,7 @@ def person_settings(args: argparse.Namespace) -> PersonSettings:
             engage=EngageConfig(min_duration_s=engage_time, max_gap_rad=gap),
             watchdog=WatchdogConfig(hold_after_s=hold, stop_after_s=stop),
             align=args.align, motion_scale=motion_scale, partner=partner,
-            duration_s=duration)
+            prediction=replace(PredictionConfig(), enabled=predict), duration_s=duration)
 
 
 #: Errors the run raises before anything moves that are about a flag's value.
@@ -142,6 +149,14 @@ def _fmt(v: Any, spec: str = ".2f") -> str:
     return "-" if v is None else format(v, spec)
 
 
+def _prediction_line(p: dict[str, Any]) -> str:
+    if not p.get("active"):
+        return f"off ({p.get('why_inactive') or 'off'})"
+    return (f"on, horizon {_fmt((p.get('horizon_s_median') or 0) * 1e3, '.0f')} ms at full "
+            f"weight for {_fmt(p.get('full_weight_s'))} s, peak offset "
+            f"{_fmt((p.get('peak_abs_offset_m') or 0) * 1e3, '.1f')} mm")
+
+
 def person_summary(r: dict[str, Any]) -> str:
     """A short human summary of a person's handshake."""
     s = r["synchrony"]
@@ -156,6 +171,7 @@ def person_summary(r: dict[str, Any]) -> str:
         f"{pa['sync_to']}, reaction {_fmt(s['reaction_ms'], '.0f')} ms, contact at "
         + ", ".join(f"{v * 1e3:.1f}" for v in r["contact_point_m"]) + " mm, released by "
         f"{pa['release_cause'] or '-'}",
+        "  prediction over the input latency: " + _prediction_line(op.get("prediction") or {}),
         f"  synchrony (vs the {s['reference']}): lock {_fmt(s['lock_cycles'])} cycles "
         f"({_fmt(s['lock_s'])} s), phase RMS {_fmt(s['phase_rms_deg'], '.1f')} deg, PLV "
         f"{_fmt(s['plv'], '.3f')}, |df| {_fmt(s['freq_error_hz'], '.3f')} Hz, person "

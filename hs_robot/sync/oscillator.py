@@ -316,6 +316,15 @@ class AdaptiveOscillator:
         return self._last is not None
 
     @property
+    def error_rms(self) -> float:
+        """The reconstruction error's RMS over about the last cycle, in the input's unit.
+
+        Small against :attr:`OscillatorState.amplitude` when the oscillator explains its input
+        (locked); the acquisition aid looks above :data:`ASSIST_POOR` of it.
+        """
+        return math.sqrt(self._err2)
+
+    @property
     def state(self) -> OscillatorState:
         """The current estimate."""
         return OscillatorState(math.atan2(self._y, self._x), self._omega / _TWO_PI,

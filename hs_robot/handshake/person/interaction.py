@@ -271,6 +271,9 @@ class HilSource(CommandSource):
             # Lost with no handshake under way, or after the partner's slow retreat.
             raise op_arm.error
         op_arm.feel(hs.in_contact)  # a synthetic person closes its hand on the partner's
+        # The prediction is wanted while the hands hold each other and shake (or are about
+        # to: the grasp), not once the partner settles, pauses or holds a lost operator.
+        op_arm.shaking(hs.in_contact and hs.partner.mode in ("grasp", "shake"))
         op = op_arm.step(frame)
         if op_arm.error is not None and not hs.engaged:
             raise op_arm.error
@@ -295,6 +298,9 @@ class HilSource(CommandSource):
         ex["hil/operator_status"] = op.status
         ex["hil/operator_state"] = op.state
         ex["hil/input_age_s"] = op.input_age_s
+        ex["hil/predict_weight"] = op.prediction_weight
+        ex["hil/predict_offset_m"] = op.prediction_offset_m
+        ex["hil/predict_horizon_s"] = op.prediction_horizon_s
         if self._finished(t):
             self._ended = True
         grips = {partner_name: step.grip_command}

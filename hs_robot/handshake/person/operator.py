@@ -43,6 +43,7 @@ from hs_robot.arm import ArmModel
 from hs_robot.errors import ConfigError, HsRobotError
 from hs_robot.hal.gripper import GripCommand
 from hs_robot.handshake.person.partner import LIVE, LOST, STALE
+from hs_robot.handshake.person.prediction import PredictingSource, find_source
 from hs_robot.loop import Command, Frame
 from hs_robot.paths import min_jerk
 from hs_robot.sync.lag import LagConfig, LagEstimator
@@ -335,6 +336,11 @@ class OperatorFrame(NamedTuple):
             age plus the follower's measured lag.
         input_age_s: the input's age [s] (now minus its time stamp; NaN without input).
         step_us: what the teleoperation step cost [µs].
+        prediction_weight: the prediction's blend weight on this frame's command, in [0, 1]
+            (0 without a prediction).
+        prediction_offset_m: the vertical offset the prediction put into the command the arm
+            follows [m, world] (0 without one).
+        prediction_horizon_s: the latency it predicted over [s] (NaN without one).
     """
 
     q: FloatArray | None
@@ -346,6 +352,9 @@ class OperatorFrame(NamedTuple):
     input_latency_s: float
     input_age_s: float
     step_us: float
+    prediction_weight: float = 0.0
+    prediction_offset_m: float = 0.0
+    prediction_horizon_s: float = math.nan
 
 
 class OperatorArm:
@@ -358,11 +367,17 @@ class OperatorArm:
         lag: the follower-lag measurement's settings.
         grip_n: the force target of the person's gripper [N] (the character's ``grip_n``);
             None: the backend's own squeeze limit.
+        predictor: the prediction over the input latency, when the teleoperation source's
+            operator is (or wraps) one (:mod:`.prediction`); found in the chain by default.
     """
 
     def __init__(self, teleop: TeleopSource, arm: ArmModel, dt: float,
                  lag: LagConfig | None = None, grip_n: float | None = None) -> None:
         self.teleop = teleop
+        self.predictor: PredictingSource | None = find_source(teleop.operator,
+                                                              PredictingSource)
+        self._contact = False
+        self._wanted = False
         self.grip_n = grip_n
         self.name = teleop.arm_name
         self.arm = arm
@@ -380,9 +395,14 @@ class OperatorArm:
 
     def feel(self, touching: bool) -> None:
         """Tell a synthetic person whether the hands are in contact (others feel it)."""
-        source = self.teleop.operator
-        if isinstance(source, GraspsOnContact):
+        self._contact = touching
+        source = find_source(self.teleop.operator, GraspsOnContact)
+        if source is not None:
             source.touch(touching)
+
+    def shaking(self, wanted: bool) -> None:
+        """Whether both characters shake now (the prediction is wanted only then)."""
+        self._wanted = wanted
 
     @property
     def input_duration_s(self) -> float:
@@ -407,6 +427,10 @@ class OperatorArm:
             self._last_target = None
             return OperatorFrame(None, "lost", LOST, _NAN3, None, None, math.nan, math.nan,
                                  (time.perf_counter_ns() - s0) / 1e3)
+        pred = self.predictor
+        if pred is not None:
+            pred.inform(contact=self._contact, wanted=self._wanted,
+                        following=self.teleop.state == FOLLOWING, lag_s=self.lag.lag_s)
         try:
             out = self.teleop.step(frame)
         except EngageRefusedError:
@@ -446,8 +470,13 @@ class OperatorArm:
         unix, _ = self.teleop.clock(frame)
         age = unix - _number(ex.get("operator/t"))  # NaN without input
         latency = (max(age, 0.0) if math.isfinite(age) else 0.0) + self.lag.lag_s
+        weight, offset, horizon = 0.0, 0.0, math.nan
+        if pred is not None and q is not None:
+            weight, offset, horizon = pred.weight, pred.offset_m, pred.horizon_s
+            # What the arm shows now is the person predicted ahead: less latency is left.
+            latency = max(latency - pred.predicted_s, 0.0)
         return OperatorFrame(q, state, status, target, grip, grip_cmd, latency, age,
-                             (time.perf_counter_ns() - s0) / 1e3)
+                             (time.perf_counter_ns() - s0) / 1e3, weight, offset, horizon)
 
     def sent(self, frame: Frame, sent: dict[str, FloatArray], sent_ns: int) -> None:
         """Pass on what was written (the teleoperation source stamps its latency)."""

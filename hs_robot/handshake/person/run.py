@@ -44,6 +44,7 @@ from hs_robot.handshake.person.operator import (
     synthetic_source,
 )
 from hs_robot.handshake.person.partner import PartnerConfig, no_load_speeds
+from hs_robot.handshake.person.prediction import PredictingSource, PredictionConfig
 from hs_robot.handshake.person.synchrony import synchrony
 from hs_robot.handshake.phases import Phase
 from hs_robot.handshake.run import SIDES, HandshakeSettings, check_outputs
@@ -76,6 +77,8 @@ class PersonSettings:
         engage, watchdog, align, motion_scale: the teleoperation contract (bumpless engage,
             stale input, Cartesian scale).
         partner: how the partner reads, reacts, shakes and ends.
+        prediction: the person's shake predicted over the input latency on the operator's
+            side (:mod:`hs_robot.handshake.person.prediction`; hand-pose operators only).
         duration_s: end after this much loop time [s], in (0, 3600]; None: when the handshake
             is over.
     """
@@ -93,6 +96,7 @@ class PersonSettings:
     align: bool = False
     motion_scale: float = 1.0
     partner: PartnerConfig = field(default_factory=PartnerConfig)
+    prediction: PredictionConfig = field(default_factory=PredictionConfig)
     duration_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -256,6 +260,7 @@ def run_person_handshake(
         op = operator if operator is not None else open_person(
             settings, person, neutral_reach(left, right, person.name))
         stack.enter_context(op)
+        op = predicting(op, follower, settings.prediction, person.arm.scale)
         teleop = TeleopSource(op, follower, person.name, tsettings.teleop_config(), clock=clock)
         op_arm = OperatorArm(teleop, person.arm, cfg.dt, pcfg.lag, grip_n=person.grip_n)
         handshake = PersonHandshake(person, partner, plan, cfg.dt, pcfg)
@@ -283,6 +288,44 @@ def run_person_handshake(
     return PersonRun(report, recording, result, source, outputs, hal.safe_stop_result)
 
 
+def predicting(source: OperatorSource, follower: Any, config: PredictionConfig,
+               arm_scale: float) -> OperatorSource:
+    """``source`` wrapped in the prediction when it is on and the follower maps hand poses.
+
+    The mapping's rotation and scale say which operator direction is the world's vertical.
+    """
+    from hs_robot.teleop.follower import CartesianFollower
+
+    if not config.enabled or not isinstance(follower, CartesianFollower):
+        return source
+    mapping = follower.mapping
+    up = mapping.rotation.T @ np.array([0.0, 0.0, 1.0])  # the yaw leaves the vertical alone
+    return PredictingSource(source, up, mapping.scale, config, arm_scale)
+
+
+def prediction_report(settings: PersonSettings, source: HilSource,
+                      rec: Mapping[str, npt.NDArray[Any]]) -> dict[str, Any]:
+    """The report's ``operator.prediction``: on or off, and what it did (SI)."""
+    pred = source.operator.predictor
+    cfg = settings.prediction
+    out: dict[str, Any] = {"enabled": cfg.enabled, "active": pred is not None,
+                           "why_inactive": None, "max_offset_fraction": cfg.max_offset_fraction,
+                           "max_offset_m": cfg.max_offset_m,
+                           "max_horizon_s": cfg.max_horizon_s, "max_rate": cfg.max_rate}
+    if pred is None:
+        out["why_inactive"] = "off" if not cfg.enabled else "joint commands (a leader arm)"
+        return out
+    w = np.asarray(rec.get("hil/predict_weight", np.zeros(0)), dtype=np.float64)
+    hz = np.asarray(rec.get("hil/predict_horizon_s", np.zeros(0)), dtype=np.float64)
+    dt = 1.0 / settings.scene.rate_hz
+    full = w >= 0.99
+    out.update(pred.summary())
+    out["weight_max"] = float(w.max()) if w.size else 0.0
+    out["full_weight_s"] = float(full.sum() * dt)
+    out["horizon_s_median"] = float(np.median(hz[full])) if full.any() else None
+    return out
+
+
 def _neutral_time(history: list[tuple[str, float]]) -> float | None:
     """When the partner was back in neutral after retreating [s]."""
     for (a, _), (b, t) in itertools.pairwise(history):
@@ -294,7 +337,10 @@ def _neutral_time(history: list[tuple[str, float]]) -> float | None:
 def partner_speeds(rec: Mapping[str, npt.NDArray[Any]], partner: str, arm: Any,
                    cap: npt.NDArray[np.float64] | None, fraction: float | None
                    ) -> dict[str, Any]:
-    """The partner's measured joint speeds against each servo's no-load speed."""
+    """An arm's measured joint speeds against each servo's no-load speed.
+
+    The partner's (with its cap), or the operator's (no cap).
+    """
     q = np.asarray(rec[f"{partner}/q_meas"], dtype=np.float64)
     t = np.asarray(rec["t"], dtype=np.float64)
     no_load = no_load_speeds(arm)
@@ -379,6 +425,8 @@ def build_report(settings: PersonSettings, characters: tuple[Character, Characte
             "hand_error_mm": _stats_mm(tr.hand_error_m),
             "latency_ms": {"input_to_command": _latency(tr.latency_s)},
             "follower_lag_ms": op.lag.lag_s * 1e3,
+            "prediction": prediction_report(settings, source, rec),
+            "speeds": partner_speeds(rec, person, op.arm, None, None),
             "lost": None if op.error is None else {"t_s": op.t_lost, "cause": str(op.error)},
         },
         "partner": {

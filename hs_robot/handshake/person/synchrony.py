@@ -30,9 +30,10 @@ zero-phase) and turned into instantaneous phase, envelope and frequency
 
 The phase figures are against what the partner synchronised with (``reference``, its
 ``sync_to``): the hand it holds (the operator arm's measured hand), or the person's own input
-(the operator's hand targets, each placed at the time the person did it: the frame's time less
-the input's age), which differs from the hand by the operator path's latency (an input delay,
-the follower's lag). ``versus`` gives the relative phase's RMS, PLV and mean lag against both;
+(the operator's hand targets less the prediction's offset, each placed at the time the person
+did it: the frame's time less the input's age), which differs from the hand by the operator
+path's latency (an input delay, the follower's lag) less what the prediction on the operator's
+side made up for. ``versus`` gives the relative phase's RMS, PLV and mean lag against both;
 the separation is always between the hands.
 """
 
@@ -207,14 +208,17 @@ def _lock_index(rel: FloatArray, freq: FloatArray, shake: npt.NDArray[np.bool_],
 def _person_input(rec: Arrays, t: FloatArray) -> FloatArray | None:
     """The person's own vertical hand motion, on the frames' grid.
 
-    The operator's hand targets, each placed at the time the person did it (the frame's time
-    less the input's age).
+    The operator's hand targets less the prediction's offset (:mod:`.prediction`), each placed
+    at the time the person did it (the frame's time less the input's age).
     """
     target = rec.get("operator/hand_target_m")
     age = rec.get("hil/input_age_s")
     if target is None or age is None:
         return None
     z = np.asarray(target, dtype=np.float64)[:, 2]
+    offset = rec.get("hil/predict_offset_m")
+    if offset is not None:  # the person's own input, without the prediction's offset
+        z = z - np.nan_to_num(np.asarray(offset, dtype=np.float64))
     a = np.asarray(age, dtype=np.float64)
     good = np.isfinite(z) & np.isfinite(a)
     if good.sum() < 32:
