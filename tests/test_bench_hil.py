@@ -21,13 +21,17 @@ def data() -> dict[str, Any]:
 
 def test_the_plan_has_a_grid_a_delay_and_a_sweep_row_for_each_setting(data: dict[str, Any]
                                                                       ) -> None:
-    """Steady, +30 % and -30 % people; the 60 ms delay synchronised with the person and with the
-    hand; one sweep row per dominance, with its pull and its contact between the shoulders;
-    every row with its grip."""
+    """Steady, +30 % and -30 % people; the 60 ms delay with the prediction (synchronised with
+    the hand), without it (synchronised with the person) and with neither; one sweep row per
+    dominance, with its pull and its contact between the shoulders; every row with its grip."""
     assert [r["label"] for r in data["grid"]] == ["grid mock 3 Hz chirp +0",
                                                   "grid mock 3 Hz chirp +0.3",
                                                   "grid mock 3 Hz chirp -0.3"]
-    assert [r["sync_to"] for r in data["delay"]] == ["person", "hand"]
+    assert [(r["sync_to"], r["predict"]) for r in data["delay"]] == [
+        ("hand", True), ("person", False), ("hand", False)]
+    assert [r["prediction"]["active"] for r in data["delay"]] == [True, False, False]
+    assert data["summary"]["delay_rows"] == 1
+    assert all(set(r["meets"]) == {"phase_rms_deg"} for r in data["delay"])
     assert all("delay_ms=60" in r["person"] for r in data["delay"])
     rows = data["dominance"]["rows"]
     assert [r["dominance"] for r in rows] == [0.0, 1.0] and rows[1]["pull"] == 1.0

@@ -184,11 +184,17 @@ def test_a_lost_operator_mid_shake_ends_safely(monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_synchronising_with_the_person_predicts_over_an_input_delay() -> None:
-    """With a 60 ms input delay, a partner synchronising with the person is within 30 degrees
-    of the person's own motion (prediction); one synchronising with the hand lags it."""
+    """With a 60 ms input delay and no prediction on the operator's side, a partner
+    synchronising with the person is within 30 degrees of the person's own motion (its own
+    prediction); one synchronising with the hand lags it."""
+    from hs_robot.handshake.person.prediction import PredictionConfig
+
     person = "operator:synthetic[hz=3,amp_mm=20,noise_mm=1,delay_ms=60,seed=1]"
-    ahead = _run(person, sync_to="person").report["synchrony"]
-    behind = _run(person, sync_to="hand").report["synchrony"]
+    off = PredictionConfig(enabled=False)
+    runs = {sync: run_person_handshake(_settings(person, prediction=off, partner=replace(
+        PartnerConfig(), sync_to=sync))) for sync in ("person", "hand")}
+    ahead = runs["person"].report["synchrony"]
+    behind = runs["hand"].report["synchrony"]
     assert ahead["reference"] == "person" and ahead["phase_rms_deg"] <= 30.0
     assert behind["versus"]["person"]["phase_rms_deg"] > 45.0
     assert behind["versus"]["person"]["lag_ms"] > 50.0
