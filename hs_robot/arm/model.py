@@ -8,13 +8,14 @@ methods wrap it in numpy arrays.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm.description import ArmDescription, Vec3
+from hs_robot.arm.unrolled import unrolled_chain
 
 FloatArray = npt.NDArray[np.float64]
 Mat3 = tuple[float, float, float, float, float, float, float, float, float]  # row-major
@@ -130,7 +131,17 @@ class ArmModel:
     """Kinematics of one mounted, scaled arm.
 
     Joint angles ``q`` are for the n positioning joints (the gripper is separate), in [rad].
+
+    Attributes:
+        chain: forward kinematics in plain floats (world frame): ``chain(q)`` for exactly n
+            joint angles (a sequence or a (n,) array) -> :class:`Chain`. It is the controllers'
+            hot path, so it is generated for this arm at load time (:mod:`hs_robot.arm.unrolled`:
+            the joint loop unrolled, each joint's offset and axis as constants, a joint about a
+            coordinate axis updating only the two rotation columns it mixes). Same floats as
+            the loop over the joints it replaces.
     """
+
+    chain: Callable[[Sequence[float] | FloatArray], Chain]
 
     def __init__(self, description: ArmDescription) -> None:
         self.description = description
@@ -163,6 +174,7 @@ class ArmModel:
         lengths = [math.dist((0, 0, 0), o) for o in self._origins[2:]]
         lengths.append(math.dist((0, 0, 0), self._anchor))
         self.reach: float = float(sum(lengths))  # [m]
+        self._build_chain()
 
     @classmethod
     def default(cls) -> ArmModel:
@@ -199,60 +211,22 @@ class ArmModel:
         return np.array([math.cos(self.yaw), math.sin(self.yaw), 0.0])
 
     # --- hot path -------------------------------------------------------------------------
-    def chain(self, q: Sequence[float] | FloatArray) -> Chain:
-        """Forward kinematics in plain floats (world frame).
+    def _build_chain(self) -> None:
+        """Generate this arm's :attr:`chain` (:mod:`hs_robot.arm.unrolled`)."""
+        self.chain = unrolled_chain(
+            self._base_rot, self._base_pos, self._chain_spec, self._anchor,
+            {"_Chain": Chain, "_mul": _mul, "_rot": _rot, "_ndarray": np.ndarray})
 
-        The running rotation is kept in nine locals, and joints about a coordinate axis (all of
-        the default arm's) update only the two columns they mix: about half the cost of the
-        general product, which matters in the controllers' inner loops.
-        """
-        r0, r1, r2, r3, r4, r5, r6, r7, r8 = self._base_rot
-        px, py, pz = self._base_pos
-        positions: list[Vec3] = []
-        axes: list[Vec3] = []
-        for ((ox, oy, oz), (x, y, z), kind, sg, okind), angle in zip(self._chain_spec, q):
-            # An offset along one frame axis adds one column (the zero terms add exactly 0).
-            if okind == 1:
-                px += r0 * ox
-                py += r3 * ox
-                pz += r6 * ox
-            elif okind == 3:
-                px += r2 * oz
-                py += r5 * oz
-                pz += r8 * oz
-            else:
-                px += r0 * ox + r1 * oy + r2 * oz
-                py += r3 * ox + r4 * oy + r5 * oz
-                pz += r6 * ox + r7 * oy + r8 * oz
-            positions.append((px, py, pz))
-            c = math.cos(angle)
-            if kind == 1:  # R = Rx(sg * angle): columns 1 and 2 mix
-                axes.append((sg * r0, sg * r3, sg * r6))
-                s = sg * math.sin(angle)
-                r1, r2 = r1 * c + r2 * s, r2 * c - r1 * s
-                r4, r5 = r4 * c + r5 * s, r5 * c - r4 * s
-                r7, r8 = r7 * c + r8 * s, r8 * c - r7 * s
-            elif kind == 2:  # Ry: columns 0 and 2
-                axes.append((sg * r1, sg * r4, sg * r7))
-                s = sg * math.sin(angle)
-                r0, r2 = r0 * c - r2 * s, r0 * s + r2 * c
-                r3, r5 = r3 * c - r5 * s, r3 * s + r5 * c
-                r6, r8 = r6 * c - r8 * s, r6 * s + r8 * c
-            elif kind == 3:  # Rz: columns 0 and 1
-                axes.append((sg * r2, sg * r5, sg * r8))
-                s = sg * math.sin(angle)
-                r0, r1 = r0 * c + r1 * s, r1 * c - r0 * s
-                r3, r4 = r3 * c + r4 * s, r4 * c - r3 * s
-                r6, r7 = r6 * c + r7 * s, r7 * c - r6 * s
-            else:
-                axes.append((r0 * x + r1 * y + r2 * z, r3 * x + r4 * y + r5 * z,
-                             r6 * x + r7 * y + r8 * z))
-                r0, r1, r2, r3, r4, r5, r6, r7, r8 = _mul(
-                    (r0, r1, r2, r3, r4, r5, r6, r7, r8), _rot((x, y, z), float(angle)))
-        ax, ay, az = self._anchor
-        hand = (px + r0 * ax + r1 * ay + r2 * az, py + r3 * ax + r4 * ay + r5 * az,
-                pz + r6 * ax + r7 * ay + r8 * az)
-        return Chain(positions, axes, (r0, r1, r2, r3, r4, r5, r6, r7, r8), hand)
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the generated :attr:`chain` (a function made at run time)."""
+        state = dict(self.__dict__)
+        state.pop("chain", None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore a pickled arm and generate its :attr:`chain` again."""
+        self.__dict__.update(state)
+        self._build_chain()
 
     def hand_rotation_axes(self, rotation: Mat3) -> tuple[Vec3, Vec3]:
         """World palm normal and finger direction for a last-frame rotation."""
