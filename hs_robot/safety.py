@@ -122,28 +122,38 @@ def limit_command(
             sent then.
     """
     # Plain floats: on 5-6 joints numpy's per-call overhead costs more than the arithmetic, and
-    # this runs for every arm on every frame (in the controllers and again in the HAL).
+    # this runs for every arm and gripper on every frame (in the controllers and in the HAL).
     qs = _floats(q_cmd)
     ps = _floats(q_prev)
-    lim_a = limits if isinstance(limits, np.ndarray) else np.asarray(limits)
+    lims = _pairs(limits)
     speed = _floats(max_speed)
     n = len(qs)
-    if len(ps) != n or len(speed) != n or lim_a.shape != (n, 2):
+    if len(ps) != n or len(speed) != n or lims is None or len(lims) != n:
         raise SafetyError(
             f"shape mismatch: command ({n},), previous ({len(ps)},), limits "
             f"{np.shape(limits)}, speeds ({len(speed)},)"
         )
     if not (math.isfinite(dt) and dt > 0):
         raise SafetyError(f"control period dt must be finite and > 0 s, got {dt}")
-    if not all(map(math.isfinite, qs)):
-        raise SafetyError(f"non-finite joint command {qs} refused")
-    if not all(map(math.isfinite, ps)):
-        raise SafetyError(f"non-finite previous command {ps}")
-    lims: list[list[float]] = lim_a.tolist()
     # Clamping into the limits and then into one step of the (limit-clipped) previous command
-    # is clamping into their intersection, the feasible box.
-    box = feasible_box(ps, lims, speed, dt)
-    out = [lo if v < lo else hi if v > hi else v for v, lo, hi in zip(qs, box.lower, box.upper)]
+    # is clamping into their intersection, the feasible box: feasible_box's bounds, computed
+    # here joint by joint in the same operations (one loop instead of its three lists).
+    out: list[float] = []
+    finite = True  # x - x is 0.0 exactly for a finite x, NaN for NaN and +-inf
+    for v, p, (lo, hi), vmax in zip(qs, ps, lims, speed):
+        if v - v != 0.0 or p - p != 0.0:
+            finite = False
+        p = lo if p < lo else hi if p > hi else p
+        step = vmax * dt
+        y = p - step
+        a = lo if y < lo else hi if y > hi else y
+        y = p + step
+        b = lo if y < lo else hi if y > hi else y
+        out.append(a if v < a else b if v > b else v)
+    if not finite:  # nothing is returned: the same refusals, in the same order, as before
+        if not all(map(math.isfinite, qs)):
+            raise SafetyError(f"non-finite joint command {qs} refused")
+        raise SafetyError(f"non-finite previous command {ps}")
     if out == qs:  # nothing clamped (the common case): no per-joint flag tests
         pos_flags = spd_flags = _no_flags(n)
     else:
@@ -156,8 +166,18 @@ def limit_command(
         flags = np.array((pos, spd), dtype=bool)
         flags.setflags(write=False)
         pos_flags, spd_flags = flags[0], flags[1]
-    # The elements of out are Python floats, so np.array makes float64 without being told.
-    return LimitedCommand(np.array(out), pos_flags, spd_flags)
+    # The elements of out are Python floats, so np.array makes float64 without being told;
+    # _make is the NamedTuple's constructor without its Python-level __new__ wrapper.
+    return LimitedCommand._make((np.array(out), pos_flags, spd_flags))
+
+
+def _pairs(limits: npt.ArrayLike) -> list[list[float]] | None:
+    """(n, 2) limits as lists of two Python floats, or None if they are not (n, 2)."""
+    a = limits if type(limits) is np.ndarray else np.asarray(limits, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 2:
+        return None
+    out: list[list[float]] = a.astype(np.float64, copy=False).tolist()
+    return out
 
 
 _NO_FLAGS: dict[int, npt.NDArray[np.bool_]] = {}

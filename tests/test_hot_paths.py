@@ -9,13 +9,17 @@ import pytest
 
 from hs_robot.arm import ArmModel
 from hs_robot.controllers import HandTarget
-from hs_robot.controllers.floatmath import Vec3, cross
+from hs_robot.controllers.floatmath import Vec3, cross, full_rank3, gram3, inverse3_sym
 from hs_robot.controllers.task_priority import (
     FLOAT_SIGMA_REACH,
+    _basis_step,
+    _projected_rows_step,
     fit_scale,
     float_null_step,
+    null_basis,
     null_space_step,
     numpy_null_step,
+    tangent_rows,
 )
 from hs_robot.handshake.animation import PartialAnimation, ShakePath
 from hs_robot.paths import SplinePath, StaticTarget
@@ -206,6 +210,61 @@ def test_float_null_step_matches_the_svd_reference(damping2: float | None) -> No
         compared += 1
         blocked += int(np.count_nonzero(ref) < sum(free))
     assert compared > 100 and blocked > 10
+
+
+def _svd_basis_step(rows: list[tuple[Vec3, float]], axes: list[Vec3], cols: list[Vec3],
+                    free: list[bool], damping2: float) -> np.ndarray:
+    """The damped null-space step in numpy: SVD null basis Z, (M^T M + damping2 I) y = M^T e."""
+    idx = [i for i, f in enumerate(free) if f]
+    _, _, vt = np.linalg.svd(np.array(cols).T[:, idx])
+    z = vt[3:].T
+    m = np.array([[float(np.dot(a, u)) for a in axes] for u, _ in rows])[:, idx] @ z
+    e = np.array([e for _, e in rows])
+    out = np.zeros(len(free))
+    out[idx] = z @ np.linalg.solve(m.T @ m + damping2 * np.eye(z.shape[1]), m.T @ e)
+    return out
+
+
+@pytest.mark.parametrize("k_dirs", [1, 2])
+def test_null_basis_step_equals_the_projected_rows_step(k_dirs: int) -> None:
+    """The damped step solved in a basis of the 1- or 2-dimensional null space (an m x m
+    system) equals numpy's SVD solution within 1e-12 (relative to the step) and the step on the
+    projected tangent rows (the 2k x 2k Cholesky it replaces) within 1e-9."""
+    rng = np.random.default_rng(11 + k_dirs)
+    compared = {1: 0, 2: 0}
+    for _ in range(300):
+        cols, axes, dirs, errs, free, _q, _lo, _hi = _random_step_case(rng, k_dirs)
+        if free.count(True) < 4:
+            continue
+        a = gram3(cols, free)
+        if not full_rank3(a, (FLOAT_SIGMA_REACH * ARM.reach) ** 2):
+            continue
+        a_inv = inverse3_sym(a)
+        rows = tangent_rows(dirs, errs)
+        basis = null_basis(cols, free, a_inv)
+        assert basis is not None and len(basis) == free.count(True) - 3
+        z = np.array(basis)
+        np.testing.assert_allclose(z @ z.T, np.eye(len(basis)), atol=1e-12)  # orthonormal
+        np.testing.assert_allclose(np.array(cols).T @ z.T, 0.0, atol=1e-12)  # in the null space
+        assert all(v == 0.0 for b in basis for v, f in zip(b, free) if not f)
+        for damping2 in (1e-4, 0.01, 0.3):
+            step = _basis_step(rows, axes, basis, damping2)
+            exact = _svd_basis_step(rows, axes, cols, free, damping2)
+            scale = max(1.0, float(np.abs(exact).max()))
+            np.testing.assert_allclose(step, exact, atol=1e-12 * scale)
+            old = _projected_rows_step(rows, axes, cols, free, a_inv, damping2)
+            np.testing.assert_allclose(step, old, atol=1e-9)
+        compared[len(basis)] += 1
+    assert compared[1] > 20 and compared[2] > 20
+
+
+def test_null_basis_leaves_larger_null_spaces_to_the_rows() -> None:
+    """Six active joints (a 3-dimensional null space) or three (none) give no basis."""
+    cols = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1.0, 1.0, 0.0),
+            (0.0, 1.0, 1.0), (1.0, 0.0, 1.0)]
+    a_inv = inverse3_sym(gram3(cols, [True] * 6))
+    assert null_basis(cols, [True] * 6, a_inv) is None
+    assert null_basis(cols, [True] * 3 + [False] * 3, a_inv) is None
 
 
 @pytest.mark.parametrize("damping2", [None, 0.01])

@@ -378,6 +378,10 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
     left (and J1 of full rank) there is no null space and the step is zero (a ratio of round-off
     quantities otherwise). Then the whole step is scaled into the box (as :func:`fit_scale`
     does). ``gram`` is A over the ``free`` joints if the caller has it (the primary step's).
+    DLS's damped step takes a 2x2 system on one direction's two tangent rows; with more
+    directions (the palm normal and the finger: four rows) it is solved in an orthonormal basis
+    of the null space, an m x m system for its m = 1 or 2 dimensions (:func:`null_basis`), and
+    on the projected rows (a Cholesky of the rows' Gram) only for a larger null space.
 
     Returns:
         The step [rad], or None where the SVD path is needed: J1 near singular (smallest
@@ -475,8 +479,10 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
             step = [(w0 * x + w1 * y - (jx * k0 + jy * k1 + jz * k2)) if on else 0.0
                     for x, y, (jx, jy, jz), on in zip(xs, ys, cols, active)]
         else:
-            step = _projected_rows_step(rows_u, axes, cols, active,
-                                        (a00, a01, a02, a11, a12, a22), damping2)
+            a_inv = (a00, a01, a02, a11, a12, a22)
+            basis = null_basis(cols, active, a_inv)
+            step = (_projected_rows_step(rows_u, axes, cols, active, a_inv, damping2)
+                    if basis is None else _basis_step(rows_u, axes, basis, damping2))
         # Joints on a bound the step pushes outward are dropped (and the step computed again);
         # otherwise the largest scale in [0, 1] keeping the whole step in the box, in one pass.
         blocked = False
@@ -501,6 +507,95 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
         if not blocked:
             break
     return step if scale == 1.0 else [scale * d for d in step]
+
+
+def null_basis(cols: Sequence[Vec3], active: Sequence[bool], a_inv: Sym3
+               ) -> list[list[float]] | None:
+    """An orthonormal basis of the null space of the active joints' J1, if it has 1 or 2 vectors.
+
+    The projector onto it is N = I - J1^T A^-1 J1 (on the active joints, J1 of full rank 3),
+    whose column i is e_i - J1^T (A^-1 c_i); Gram-Schmidt on the column with the largest
+    diagonal entry N_ii, then on the one with the most left once that is removed (N_jj - z_j^2:
+    N z = z for z in its range). The diagonal sums to the dimension, so each pivot is at least
+    1/n: no cancellation.
+
+    Returns:
+        The basis vectors (each n long, 0 on inactive joints), or None for a null space of
+        more than 2 dimensions (more than 5 active joints), which the caller solves by rows.
+    """
+    m = active.count(True) - 3
+    if m < 1 or m > 2:
+        return None
+    a00, a01, a02, a11, a12, a22 = a_inv
+    ds: list[Vec3] = []  # A^-1 c_i
+    diag: list[float] = []  # N_ii
+    for (jx, jy, jz), on in zip(cols, active):
+        d0 = a00 * jx + a01 * jy + a02 * jz
+        d1 = a01 * jx + a11 * jy + a12 * jz
+        d2 = a02 * jx + a12 * jy + a22 * jz
+        ds.append((d0, d1, d2))
+        diag.append(1.0 - (jx * d0 + jy * d1 + jz * d2) if on else -1.0)
+
+    def column(i: int) -> list[float]:
+        d0, d1, d2 = ds[i]
+        return [((1.0 if j == i else 0.0) - (jx * d0 + jy * d1 + jz * d2)) if on else 0.0
+                for j, ((jx, jy, jz), on) in enumerate(zip(cols, active))]
+
+    i = diag.index(max(diag))
+    k = 1.0 / math.sqrt(diag[i])
+    z1 = [k * x for x in column(i)]
+    if m == 1:
+        return [z1]
+    rest = [(d - z * z) if on else -1.0 for d, z, on in zip(diag, z1, active)]
+    j = rest.index(max(rest))
+    zj = z1[j]
+    k = 1.0 / math.sqrt(rest[j])
+    z2 = [k * (x - zj * z) for x, z in zip(column(j), z1)]
+    return [z1, z2]
+
+
+def _basis_step(rows_u: Sequence[tuple[Vec3, float]], axes: Sequence[Vec3],
+                basis: Sequence[Sequence[float]], damping2: float) -> list[float]:
+    """The damped step on the tangent rows, solved in a basis Z of the null space.
+
+    With the projected rows R = J2 N = M Z^T (M = J2 Z, k x m) the damped step
+    R^T (R R^T + damping2 I)^-1 e equals Z (M^T M + damping2 I)^-1 M^T e: an m x m system
+    (m <= 2) whatever the number of rows k. The row of J2 for a tangent vector u is
+    axis_i . u, so M's entries are u . w_b with w_b = sum_i Z_ib axis_i.
+    """
+    ws: list[Vec3] = []
+    for z in basis:
+        wx = wy = wz = 0.0
+        for zi, (ax, ay, az) in zip(z, axes):
+            wx += zi * ax
+            wy += zi * ay
+            wz += zi * az
+        ws.append((wx, wy, wz))
+    if len(basis) == 1:
+        (wx, wy, wz), = ws
+        g = damping2
+        b = 0.0
+        for (ux, uy, uz), e in rows_u:
+            x = ux * wx + uy * wy + uz * wz
+            g += x * x
+            b += x * e
+        y = b / g
+        return [y * zi for zi in basis[0]]
+    (vx, vy, vz), (wx, wy, wz) = ws
+    g00 = g11 = damping2
+    g01 = b0 = b1 = 0.0
+    for (ux, uy, uz), e in rows_u:
+        x = ux * vx + uy * vy + uz * vz
+        y = ux * wx + uy * wy + uz * wz
+        g00 += x * x
+        g01 += x * y
+        g11 += y * y
+        b0 += x * e
+        b1 += y * e
+    inv = 1.0 / (g00 * g11 - g01 * g01)
+    y0 = (g11 * b0 - g01 * b1) * inv
+    y1 = (g00 * b1 - g01 * b0) * inv
+    return [y0 * p + y1 * r for p, r in zip(basis[0], basis[1])]
 
 
 def _projected_rows_step(rows_u: Sequence[tuple[Vec3, float]], axes: Sequence[Vec3],

@@ -399,30 +399,38 @@ class Hal:
             self.read()
         last = self._last
         stats = self.stats
+        dt = self.dt
         sent: dict[str, FloatArray] = {}
         # Limit all arms before sending any: a bad command for one arm sends nothing at all.
         clamped: dict[str, tuple[bool, bool]] = {}
         for name, target in targets.items():
             arm = arms[name]
-            res = limit_command(target, last[name], arm.limits, arm.max_speed, self.dt)
-            clamped[name] = (res.any_position_clamped, res.any_speed_clamped)
+            res = limit_command(target, last[name], arm.limits, arm.max_speed, dt)
+            # any() of the flags as lists (LimitedCommand.any_*_clamped, without the calls).
+            clamped[name] = (any(res.position_clamped.tolist()),
+                             any(res.speed_clamped.tolist()))
             sent[name] = res.q
         grip_sent: dict[str, GripCommand] = {}
         if grips:
-            unknown = sorted(set(grips) - set(arms))
-            if unknown:
+            if not grips.keys() <= arms.keys():
+                unknown = sorted(set(grips) - set(arms))
                 raise SafetyError(f"gripper commands for {unknown}, arms are {sorted(arms)}")
+            grip_limits = self._grip_limits
+            grip_prev = self._grip_prev
             for name, g in grips.items():
-                limits, speed = self._grip_limits[name]
+                limits, speed = grip_limits[name]
                 goal = g.position_rad
-                prev = self._grip_prev.get(name)
+                prev = grip_prev.get(name)
                 if prev is None:  # nothing known: the command itself, inside the limits
                     lo, hi = limits[0].tolist()
                     prev = min(max(goal, lo), hi) if math.isfinite(goal) else goal
-                res = limit_command([float(goal)], [float(prev)], limits, speed, self.dt)
+                res = limit_command([float(goal)], [float(prev)], limits, speed, dt)
                 pos, spd = clamped[name]
-                clamped[name] = (pos or res.any_position_clamped, spd or res.any_speed_clamped)
-                grip_sent[name] = g.with_position(float(res.q[0]))
+                clamped[name] = (pos or any(res.position_clamped.tolist()),
+                                 spd or any(res.speed_clamped.tolist()))
+                q = res.q.tolist()[0]
+                # Unclamped (the usual case) the command goes on as it is: it is frozen.
+                grip_sent[name] = g if type(goal) is float and q == goal else g.with_position(q)
         for name, (pos, spd) in clamped.items():
             if pos:
                 stats.limit_violations += 1

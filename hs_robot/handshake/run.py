@@ -11,6 +11,7 @@ then the backend's own outputs (a video), which a Ctrl-C may cut short without c
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import platform
@@ -122,15 +123,16 @@ class HandshakeSettings:
 
     def characters(self) -> tuple[Character, Character]:
         """The (left, right) characters these settings describe."""
+        arm = self.arm or _default_description()
         if self.mountings is None:
             left, right = facing_pair(self.separation, scales=self.scale,
-                                      dominance=self.dominance, description=self.arm)
+                                      dominance=self.dominance, description=arm)
         else:
             (pl, yl), (pr, yr) = self.mountings
             left = Character.build("left", pl, yl, scale=self.scale[0],
-                                   dominance=self.dominance[0], description=self.arm)
+                                   dominance=self.dominance[0], description=arm)
             right = Character.build("right", pr, yr, scale=self.scale[1],
-                                    dominance=self.dominance[1], description=self.arm)
+                                    dominance=self.dominance[1], description=arm)
         gl, gr = self.grip_n
         return (Character(left.name, left.arm, {**left.traits, "grip_n": gl}),
                 Character(right.name, right.arm, {**right.traits, "grip_n": gr}))
@@ -142,6 +144,16 @@ class HandshakeSettings:
     def loop_config(self) -> RunnerConfig:
         """The frame loop's settings (checks ``rate_hz``)."""
         return RunnerConfig(rate_hz=self.rate_hz, realtime=self.realtime)
+
+
+@functools.cache
+def _default_description() -> ArmDescription:
+    """The embedded default arm, read once per process (frozen, so it can be shared).
+
+    Reading and validating its TOML costs more than a millisecond: two characters per run
+    would otherwise read it twice per handshake.
+    """
+    return ArmDescription.default()
 
 
 def planned_duration(timing: HandshakeTiming) -> float:
