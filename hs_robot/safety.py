@@ -23,6 +23,7 @@ from hs_robot.errors import SafetyError
 
 FloatArray = npt.NDArray[np.float64]
 _F64 = np.dtype(np.float64)
+_new = tuple.__new__
 
 
 class LimitedCommand(NamedTuple):
@@ -123,10 +124,10 @@ def limit_command(
     """
     # Plain floats: on 5-6 joints numpy's per-call overhead costs more than the arithmetic, and
     # this runs for every arm and gripper on every frame (in the controllers and in the HAL).
-    qs = _floats(q_cmd)
-    ps = _floats(q_prev)
+    qs = float_list(q_cmd)
+    ps = float_list(q_prev)
     lims = _pairs(limits)
-    speed = _floats(max_speed)
+    speed = float_list(max_speed)
     n = len(qs)
     if len(ps) != n or len(speed) != n or lims is None or len(lims) != n:
         raise SafetyError(
@@ -167,8 +168,8 @@ def limit_command(
         flags.setflags(write=False)
         pos_flags, spd_flags = flags[0], flags[1]
     # The elements of out are Python floats, so np.array makes float64 without being told;
-    # _make is the NamedTuple's constructor without its Python-level __new__ wrapper.
-    return LimitedCommand._make((np.array(out), pos_flags, spd_flags))
+    # tuple.__new__ builds the NamedTuple without its Python-level constructor.
+    return _new(LimitedCommand, (np.array(out), pos_flags, spd_flags))
 
 
 def _pairs(limits: npt.ArrayLike) -> list[list[float]] | None:
@@ -193,8 +194,12 @@ def _no_flags(n: int) -> npt.NDArray[np.bool_]:
     return flags
 
 
-def _floats(x: npt.ArrayLike) -> list[float]:
-    """A 1-D array-like as a list of Python floats (a list of floats is used as it is)."""
+def float_list(x: npt.ArrayLike) -> list[float]:
+    """A 1-D joint vector as a list of Python floats (a list of floats is used as it is).
+
+    Raises:
+        SafetyError: not 1-D.
+    """
     if type(x) is np.ndarray and x.dtype is _F64 and x.ndim == 1:
         fast: list[float] = x.tolist()
         return fast

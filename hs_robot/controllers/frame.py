@@ -18,7 +18,8 @@ Every controller step has the same frame around its own solver:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import struct
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -68,11 +69,21 @@ class Frame(NamedTuple):
         return self.normal is not None or self.finger is not None
 
 
-def _vec(v: FloatArray | None) -> Vec3 | None:
-    if v is None:
-        return None
-    x, y, z = v.tolist()
-    return (x, y, z)
+_new = tuple.__new__  # a NamedTuple without its Python-level constructor
+_PACKERS: dict[int, Callable[..., bytes]] = {}
+
+
+def _frozen(q: list[float]) -> FloatArray:
+    """A read-only float64 array of ``q``, as a view of immutable bytes.
+
+    Cheaper than building an array and clearing its write flag (as
+    :func:`hs_robot.controllers.base._frozen`); this runs for every controller step.
+    """
+    pack = _PACKERS.get(len(q))
+    if pack is None:
+        pack = _PACKERS[len(q)] = struct.Struct(f"={len(q)}d").pack
+    out: FloatArray = np.frombuffer(pack(*q))
+    return out
 
 
 def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike,
@@ -88,7 +99,9 @@ def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | n
     """
     if isinstance(target, HandTarget):
         px, py, pz = target.position.tolist()
-        normal, finger = _vec(target.normal), _vec(target.finger)
+        nv, fv = target.normal, target.finger
+        normal: Vec3 | None = None if nv is None else tuple(nv.tolist())
+        finger: Vec3 | None = None if fv is None else tuple(fv.tolist())
     else:
         px, py, pz = target_position(target)
         normal = finger = None
@@ -106,8 +119,8 @@ def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | n
         raise ValueError(f"frame period dt must be finite and > 0 s, got {dt!r}")
     if facts is None:
         facts = arm_facts(arm)
-    box = feasible_box(ql, facts.limits, facts.max_speed, dt)
-    return Frame((px, py, pz), normal, finger, q_in, box.start, box.lower, box.upper, dt)
+    start, lower, upper = feasible_box(ql, facts.limits, facts.max_speed, dt)
+    return _new(Frame, ((px, py, pz), normal, finger, q_in, start, lower, upper, dt))
 
 
 def clip_step(q: Sequence[float], dq: Sequence[float], lo: Sequence[float],
@@ -161,8 +174,7 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
             qo = limit_command(qo, frame.q_in, arm.limits, arm.max_speed, frame.dt).q.tolist()
             chain = hand = None  # forward kinematics at the clamped angles
             break
-    out = np.array(qo)
-    out.setflags(write=False)
+    out = _frozen(qo)
     if chain is not None:
         hand = chain.hand
     elif hand is None:
@@ -172,7 +184,7 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
     ex, ey, ez = t[0] - hand[0], t[1] - hand[1], t[2] - hand[2]
     err = math.sqrt(ex * ex + ey * ey + ez * ez)
     if err <= reach_tolerance_m:
-        return StepResult(out, True, iterations, err)
+        return _new(StepResult, (out, True, iterations, err, False))
     reachable = not beyond_reach(arm, t)
     stuck = False
     if at_rest(frame, qo):

@@ -36,7 +36,7 @@ from hs_robot.errors import SafeStopError, SafetyError
 from hs_robot.hal.gripper import GripCommand, GripState
 from hs_robot.hal.options import BackendOptions
 from hs_robot.outputs import OutputResults
-from hs_robot.safety import limit_command
+from hs_robot.safety import float_list, limit_command
 
 FloatArray = npt.NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -208,6 +208,12 @@ class SendStats:
     per_arm_limit_violations: dict[str, int] = field(default_factory=dict)
 
 
+def _frozen(a: FloatArray) -> FloatArray:
+    """``a`` made read-only (the Hal's per-arm constants)."""
+    a.setflags(write=False)
+    return a
+
+
 class Hal:
     """The one façade between the application and a backend.
 
@@ -244,6 +250,12 @@ class Hal:
         self._grip_limits = {
             name: (np.array([[a.description.gripper.lower, a.description.gripper.upper]]),
                    [a.description.gripper.max_speed])
+            for name, a in backend.arms.items()}
+        # An arm's joints and its gripper are clamped in one limit_command call (joint by joint,
+        # as two calls would): limits and speeds with the gripper's as the last row.
+        self._with_gripper = {
+            name: (_frozen(np.vstack((a.limits, self._grip_limits[name][0]))),
+                   _frozen(np.append(a.max_speed, a.description.gripper.max_speed)))
             for name, a in backend.arms.items()}
 
     @property
@@ -400,37 +412,38 @@ class Hal:
         last = self._last
         stats = self.stats
         dt = self.dt
+        grip_sent: dict[str, GripCommand] = {}
+        if grips and not grips.keys() <= arms.keys():
+            unknown = sorted(set(grips) - set(arms))
+            raise SafetyError(f"gripper commands for {unknown}, arms are {sorted(arms)}")
         sent: dict[str, FloatArray] = {}
         # Limit all arms before sending any: a bad command for one arm sends nothing at all.
         clamped: dict[str, tuple[bool, bool]] = {}
         for name, target in targets.items():
             arm = arms[name]
-            res = limit_command(target, last[name], arm.limits, arm.max_speed, dt)
+            g = grips.get(name) if grips else None
+            if g is None:
+                res = limit_command(target, last[name], arm.limits, arm.max_speed, dt)
+                sent[name] = res.q
+            else:
+                # The joints and the gripper through one limit_command: the same clamp joint by
+                # joint, the gripper's position as one more joint.
+                goal = g.position_rad
+                prev = self._grip_prev.get(name)
+                if prev is None:  # nothing known: the command itself, inside the limits
+                    lo, hi = self._grip_limits[name][0][0].tolist()
+                    prev = min(max(goal, lo), hi) if math.isfinite(goal) else goal
+                limits, speeds = self._with_gripper[name]
+                res = limit_command([*float_list(target), float(goal)],
+                                    [*last[name].tolist(), float(prev)], limits, speeds, dt)
+                q = res.q
+                sent[name] = q[:-1]
+                qg = q.tolist()[-1]
+                # Unclamped (the usual case) the command goes on as it is: it is frozen.
+                grip_sent[name] = g if type(goal) is float and qg == goal else g.with_position(qg)
             # any() of the flags as lists (LimitedCommand.any_*_clamped, without the calls).
             clamped[name] = (any(res.position_clamped.tolist()),
                              any(res.speed_clamped.tolist()))
-            sent[name] = res.q
-        grip_sent: dict[str, GripCommand] = {}
-        if grips:
-            if not grips.keys() <= arms.keys():
-                unknown = sorted(set(grips) - set(arms))
-                raise SafetyError(f"gripper commands for {unknown}, arms are {sorted(arms)}")
-            grip_limits = self._grip_limits
-            grip_prev = self._grip_prev
-            for name, g in grips.items():
-                limits, speed = grip_limits[name]
-                goal = g.position_rad
-                prev = grip_prev.get(name)
-                if prev is None:  # nothing known: the command itself, inside the limits
-                    lo, hi = limits[0].tolist()
-                    prev = min(max(goal, lo), hi) if math.isfinite(goal) else goal
-                res = limit_command([float(goal)], [float(prev)], limits, speed, dt)
-                pos, spd = clamped[name]
-                clamped[name] = (pos or any(res.position_clamped.tolist()),
-                                 spd or any(res.speed_clamped.tolist()))
-                q = res.q.tolist()[0]
-                # Unclamped (the usual case) the command goes on as it is: it is frozen.
-                grip_sent[name] = g if type(goal) is float and q == goal else g.with_position(q)
         for name, (pos, spd) in clamped.items():
             if pos:
                 stats.limit_violations += 1
