@@ -67,6 +67,7 @@ class GripSchedule:
         self._duration = 0.0
         self._force: float | None = None  # while the ramp runs
         self._force_after: float | None = None  # once it has arrived
+        self._held: GripCommand | None = None  # the command once arrived (until the next event)
         self.state = REST
 
     # --- events --------------------------------------------------------------------------------
@@ -101,15 +102,25 @@ class GripSchedule:
         return self._from + (self._to - self._from) * (t - self._t0) / self._duration
 
     def command(self, t: float) -> GripCommand:
-        """The gripper command at ``t``: the ramp's angle and the force target in force."""
+        """The gripper command at ``t``: the ramp's angle and the force target in force.
+
+        Once the ramp has arrived the command stays the same until the next event, so that one
+        (validated, frozen) command is handed out again instead of a new one every frame.
+        """
         arrived = self._duration <= 0.0 or t >= self._t0 + self._duration
-        return GripCommand(self.position(t), self._force_after if arrived else self._force)
+        if not arrived:
+            return GripCommand(self.position(t), self._force)
+        held = self._held
+        if held is None:
+            held = self._held = GripCommand(self._to, self._force_after)
+        return held
 
     def _ramp(self, t: float, closure: float, during: float | None,
               after: float | None) -> None:
         start = self.position(t)
         goal = self.range.angle(closure)
         self._from, self._to, self._t0 = start, goal, t
+        self._held = None
         self._duration = abs(goal - start) / self.speed
         self._force, self._force_after = during, after
 
