@@ -23,7 +23,6 @@ from hs_robot.errors import SafetyError
 
 FloatArray = npt.NDArray[np.float64]
 _F64 = np.dtype(np.float64)
-_new = tuple.__new__
 
 
 class LimitedCommand(NamedTuple):
@@ -168,8 +167,7 @@ def limit_command(
         flags.setflags(write=False)
         pos_flags, spd_flags = flags[0], flags[1]
     # The elements of out are Python floats, so np.array makes float64 without being told;
-    # tuple.__new__ builds the NamedTuple without its Python-level constructor.
-    return _new(LimitedCommand, (np.array(out), pos_flags, spd_flags))
+    return LimitedCommand(np.array(out), pos_flags, spd_flags)
 
 
 def _pairs(limits: npt.ArrayLike) -> list[list[float]] | None:

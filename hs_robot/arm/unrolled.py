@@ -97,9 +97,8 @@ def chain_source(structure: Sequence[tuple[int, float, int]]) -> tuple[str, int]
     ax, ay, az = const("AX"), const("AY"), const("AZ")
     add(f"        hand = (px + r0 * {ax} + r1 * {ay} + r2 * {az}, py + r3 * {ax} + r4 * {ay}"
         f" + r5 * {az}, pz + r6 * {ax} + r7 * {ay} + r8 * {az})")
-    # tuple.__new__ on the Chain type: the NamedTuple without its Python-level constructor.
-    add(f"        return _new(_Chain, ([{', '.join(pos)}], [{', '.join(axes)}],"
-        " (r0, r1, r2, r3, r4, r5, r6, r7, r8), hand))")
+    add(f"        return _Chain([{', '.join(pos)}], [{', '.join(axes)}],"
+        " (r0, r1, r2, r3, r4, r5, r6, r7, r8), hand)")
     add("    return chain")
     head = ["def make(k):", f"    {', '.join(consts)} = k"]
     return "\n".join(head + body) + "\n", len(consts)
@@ -122,7 +121,7 @@ def _factory(structure: tuple[tuple[int, float, int], ...], helpers: tuple[tuple
              ) -> tuple[Callable[[tuple[float, ...]], Any], int]:
     """The compiled factory of one structure (few distinct ones: the joints' axis kinds)."""
     source, count = chain_source(structure)
-    namespace: dict[str, Any] = {"_cos": math.cos, "_sin": math.sin, "_new": tuple.__new__,
+    namespace: dict[str, Any] = {"_cos": math.cos, "_sin": math.sin,
                                  **dict(helpers)}
     # The source is written above from the structure's small integers and signs only: no text
     # of a description ever reaches it (the constants are bound as values by ``make``).

@@ -18,8 +18,7 @@ Every controller step has the same frame around its own solver:
 from __future__ import annotations
 
 import math
-import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -69,23 +68,6 @@ class Frame(NamedTuple):
         return self.normal is not None or self.finger is not None
 
 
-_new = tuple.__new__  # a NamedTuple without its Python-level constructor
-_PACKERS: dict[int, Callable[..., bytes]] = {}
-
-
-def _frozen(q: list[float]) -> FloatArray:
-    """A read-only float64 array of ``q``, as a view of immutable bytes.
-
-    Cheaper than building an array and clearing its write flag (as
-    :func:`hs_robot.controllers.base._frozen`); this runs for every controller step.
-    """
-    pack = _PACKERS.get(len(q))
-    if pack is None:
-        pack = _PACKERS[len(q)] = struct.Struct(f"={len(q)}d").pack
-    out: FloatArray = np.frombuffer(pack(*q))
-    return out
-
-
 def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | npt.ArrayLike,
           dt: float, facts: ArmFacts | None = None) -> Frame:
     """Validate one step's inputs and compute its feasible box.
@@ -120,7 +102,7 @@ def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | n
     if facts is None:
         facts = arm_facts(arm)
     start, lower, upper = feasible_box(ql, facts.limits, facts.max_speed, dt)
-    return _new(Frame, ((px, py, pz), normal, finger, q_in, start, lower, upper, dt))
+    return Frame((px, py, pz), normal, finger, q_in, start, lower, upper, dt)
 
 
 def clip_step(q: Sequence[float], dq: Sequence[float], lo: Sequence[float],
@@ -174,7 +156,8 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
             qo = limit_command(qo, frame.q_in, arm.limits, arm.max_speed, frame.dt).q.tolist()
             chain = hand = None  # forward kinematics at the clamped angles
             break
-    out = _frozen(qo)
+    out = np.array(qo)
+    out.setflags(write=False)
     if chain is not None:
         hand = chain.hand
     elif hand is None:
@@ -184,7 +167,7 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
     ex, ey, ez = t[0] - hand[0], t[1] - hand[1], t[2] - hand[2]
     err = math.sqrt(ex * ex + ey * ey + ez * ez)
     if err <= reach_tolerance_m:
-        return _new(StepResult, (out, True, iterations, err, False))
+        return StepResult(out, True, iterations, err, False)
     reachable = not beyond_reach(arm, t)
     stuck = False
     if at_rest(frame, qo):

@@ -48,7 +48,6 @@ FLOAT_SIGMA_REACH = 1e-2
 #: (both steps are linear in the error), and on a shake path that keeps the hand's turn the
 #: error is round-off.
 SECONDARY_SKIP = 1e-2
-_new = tuple.__new__
 #: (wanted world direction, the hand-frame axis that should point there).
 Want = tuple[Vec3, Vec3]
 
@@ -73,7 +72,7 @@ class TaskPrioritySolver(IterativeController):
             qs, chain, its = self._solve_oriented(frame, q)
         else:
             qs, chain, its = self._solve_position(frame, q)
-        return _new(Iterate, (qs, its, chain, None))  # the NamedTuple without its __new__
+        return Iterate(qs, its, chain, None)
 
     def _gram(self, cols: list[Vec3], free: list[bool]) -> Sym3:
         """A = J J^T over the free columns; the secondary step of the same iteration reuses it."""
