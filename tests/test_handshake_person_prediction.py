@@ -218,3 +218,21 @@ def test_the_flag_turns_it_off_and_a_bad_value_is_refused(capsys: pytest.Capture
     assert "--predict-person" in capsys.readouterr().err
     assert main(["handshake", "--left", DELAYED, "--predict-person", "off"]) == 0
     assert "prediction over the input latency: off" in capsys.readouterr().out
+
+
+def test_the_confidence_rises_at_its_rate_and_shortens_the_horizon() -> None:
+    """The confidence in the oscillator rises by at most its rate per second (without the limit
+    it would step) and scales the horizon predicted over, never beyond the latency."""
+    def run(rate: float) -> list[tuple[float, float, float]]:
+        src = PredictingSource(_Sine(delay_s=0.1, hz=5.0), (0.0, 0.0, 1.0), 1.0,
+                               PredictionConfig(confidence_rate=rate))
+        return [(src.confidence_last, src.predicted_s, src.horizon_s)
+                for _ in _drive(src, 0.0, 4.0, lag_s=0.0)]
+
+    limited, free = run(PredictionConfig().confidence_rate), run(100.0)
+    q = np.array([f[0] for f in limited])
+    assert np.all(np.diff(q) <= PredictionConfig().confidence_rate * DT + 1e-12)
+    assert q.max() == pytest.approx(1.0)
+    assert np.diff([f[0] for f in free]).max() > 2.0 * PredictionConfig().confidence_rate * DT
+    assert all(0.0 <= hq <= c * h + 1e-12 for c, hq, h in limited)
+    assert limited[-1][1] == pytest.approx(0.1, abs=1e-6)  # trusted: the whole latency

@@ -10,13 +10,16 @@ adaptive-frequency oscillator (:mod:`hs_robot.sync.oscillator`) and moves each c
 the shake's predicted change over the latency, so the operator's arm shows the person as they
 are *now*::
 
-    offset = clip(A (cos(phi + omega h_w) - cos phi), +-bound),   h_w = w h
+    offset = clip(A (cos(phi + omega h_w) - cos phi), +-bound),   h_w = q w h
 
 with ``phi``, ``omega``, ``A`` the oscillator's phase (at the command's time stamp),
 smoothed frequency and amplitude; ``h`` the latency: the command's age (now minus its time
 stamp, the capture time) plus the operator arm's measured lag behind its targets
 (:class:`~hs_robot.sync.lag.LagEstimator`), at most ``max_horizon_s``; ``bound`` at most
-``max_offset_fraction`` of ``A`` and ``max_offset_m``; and ``w`` the blend weight in [0, 1].
+``max_offset_fraction`` of ``A`` and ``max_offset_m``; ``w`` the blend weight in [0, 1]; and
+``q`` the confidence in the oscillator (:attr:`PredictingSource.confidence`), rising by at
+most ``confidence_rate`` per second. The confidence shortens the horizon rather than scaling
+the offset, for the same reason as the blend below.
 The moved command is the person's input shifted in time along their own shake, within the
 stroke their own hand covers; it goes through the same path as every operator command (the
 watchdog, the relative Cartesian mapping and its workspace box, the IK controller, the HAL's
@@ -80,6 +83,8 @@ class PredictionConfig:
         lock_error: the prediction is wanted while the oscillator's reconstruction error RMS
             is at most this fraction of its amplitude, in (0, 1].
         min_amplitude_m: ... and the shake's amplitude is at least this [m], in [0, 0.05].
+        confidence_rate: the confidence rises by at most this per second, in (0, 100] (it
+            falls as the oscillator's error grows: continuously).
         oscillator: the oscillator that learns the person's vertical input (its frequency
             smoothed over half a cycle: the prediction needs it early in a short shake).
     """
@@ -91,6 +96,7 @@ class PredictionConfig:
     max_rate: float = 0.2
     lock_error: float = 0.35
     min_amplitude_m: float = 0.003
+    confidence_rate: float = 10.0
     oscillator: OscillatorConfig = field(default_factory=lambda: OscillatorConfig(
         initial_hz=3.0, smoothing_cycles=0.5))
 
@@ -104,6 +110,8 @@ class PredictionConfig:
         check_float(self.max_rate, SOURCE, "max_rate", lo=0.0, hi=1.0, lo_open=True)
         check_float(self.lock_error, SOURCE, "lock_error", lo=0.0, hi=1.0, lo_open=True)
         check_float(self.min_amplitude_m, SOURCE, "min_amplitude_m", lo=0.0, hi=0.05)
+        check_float(self.confidence_rate, SOURCE, "confidence_rate", lo=0.0, hi=100.0,
+                    lo_open=True)
 
 
 def parse_predict(value: str, source: str = "--predict-person") -> bool:
@@ -157,6 +165,7 @@ class PredictingSource(OperatorSource):
         self._wanted = False
         self._following = False
         self._extra_s = 0.0
+        self._hw = 0.0  # the blended horizon before the confidence [s]
         #: The blend weight of the newest command, in [0, 1]: the share of the latency it
         #: was predicted over.
         self.weight = 0.0
@@ -190,6 +199,7 @@ class PredictingSource(OperatorSource):
         if not following:  # the arm holds; its next engage latches anew: no jump
             self.weight = 0.0
             self.predicted_s = 0.0
+            self._hw = 0.0
 
     @property
     def locked(self) -> bool:
@@ -250,15 +260,19 @@ class PredictingSource(OperatorSource):
         self.horizon_s = h
         goal = h if (self._wanted and self._following) else 0.0
         step = cfg.max_rate * elapsed
-        hw = self.predicted_s + max(-step, min(step, goal - self.predicted_s))
+        hw = self._hw + max(-step, min(step, goal - self._hw))
         hw = min(max(hw, 0.0), h) if self._following else 0.0
-        self.predicted_s = hw
-        self.weight = hw / h if h > 0.0 else 0.0
-        raw = 0.0
-        q = self.confidence
+        self._hw = hw
+        q = min(self.confidence, self.confidence_last + cfg.confidence_rate * elapsed)
         self.confidence_last = q
-        if q > 0.0 and hw > 0.0:
-            raw = q * st.amplitude * (math.cos(st.phase_at(hw)) - math.cos(st.phase))
+        # The confidence blends in time too: a half-trusted oscillator predicts over half the
+        # horizon (blending the amplitude would cancel the shake half-way when omega h ~ pi).
+        hq = q * hw
+        self.predicted_s = hq
+        self.weight = hq / h if h > 0.0 else 0.0
+        raw = 0.0
+        if hq > 0.0:
+            raw = st.amplitude * (math.cos(st.phase_at(hq)) - math.cos(st.phase))
         self.raw_offset_m = raw
         self.bound_m = min(cfg.max_offset_fraction * st.amplitude,
                            cfg.max_offset_m * self.arm_scale)
