@@ -264,3 +264,23 @@ def test_teleop_grip_reaches_the_followers_gripper() -> None:
     # ... and once there it is the operator's closure on the jaw's range.
     late = engaged & (np.arange(len(grip)) > first + 20)  # 1.2 rad at 8 rad/s: 15 frames
     assert sent[late] == pytest.approx([jaw.angle(c) for c in grip[late]], abs=1e-12)
+
+
+def test_backend_grip_figures_refine_the_recorded_grip_section() -> None:
+    """The backend's ``grip`` tables merge into the recording's key by key; other backend
+    figures are added only where the report has no such key."""
+    import numpy as np
+
+    from hs_robot.handshake.grip import add_grip_and_backend_figures
+
+    rec = {"left/phase": np.array(["S1", "S1"]), "right/phase": np.array(["S2", "S2"]),
+           "left/grip_force_n": np.array([2.0, 3.0]), "right/grip_force_n": np.array([2.0, 3.0])}
+    report: dict[str, object] = {"outcome": "shook"}
+    add_grip_and_backend_figures(report, rec, ("left", "right"), {
+        "grip": {"contact_fraction": 1.0, "force_n": {"p90": 9.0}},
+        "outcome": "overwritten?", "realtime_factor": 40.0})
+    grip = report["grip"]
+    assert isinstance(grip, dict)
+    assert grip["contact_fraction"] == 1.0 and grip["shake_frames"] == 2
+    assert grip["force_n"]["median"] == 2.5 and grip["force_n"]["p90"] == 9.0
+    assert report["outcome"] == "shook" and report["realtime_factor"] == 40.0

@@ -171,6 +171,32 @@ def grip_summary(rec: Mapping[str, npt.NDArray[Any]], names: Sequence[str]) -> d
     }
 
 
+def add_grip_and_backend_figures(report: dict[str, Any], rec: Mapping[str, npt.NDArray[Any]],
+                                 names: Sequence[str], extras: Mapping[str, Any]) -> None:
+    """Put the run's ``grip`` section and the backend's figures into ``report`` (in place).
+
+    ``grip`` is :func:`grip_summary` of the recording, refined table by table with the
+    backend's own ``grip`` figures (the twin's contacts); every other backend figure is added
+    where the report has no key of that name.
+    """
+    report["grip"] = grip_summary(rec, names)
+    for key, value in extras.items():
+        if key == "grip" and isinstance(value, Mapping):
+            report["grip"] = _merged(report["grip"], value)
+        else:
+            report.setdefault(key, value)
+
+
+def _merged(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` updated with ``extra``, tables merged key by key."""
+    out = dict(base)
+    for key, value in extra.items():
+        old = out.get(key)
+        out[key] = (_merged(old, value) if isinstance(old, Mapping) and isinstance(value, Mapping)
+                    else value)
+    return out
+
+
 __all__ = [
     "CLOSED",
     "DEFAULT_GRIP_N",
@@ -182,5 +208,6 @@ __all__ = [
     "REST",
     "SPEED_FRACTION",
     "GripSchedule",
+    "add_grip_and_backend_figures",
     "grip_summary",
 ]

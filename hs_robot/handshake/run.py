@@ -30,7 +30,7 @@ from hs_robot.controllers import controller_class, make_controller
 from hs_robot.errors import ConfigError
 from hs_robot.hal import Hal, SafeStopResult, make_backend, make_options
 from hs_robot.handshake.character import Character, facing_pair
-from hs_robot.handshake.grip import DEFAULT_GRIP_N, GRIP_N_RANGE, grip_summary
+from hs_robot.handshake.grip import DEFAULT_GRIP_N, GRIP_N_RANGE, add_grip_and_backend_figures
 from hs_robot.handshake.handshake import HandshakeInteraction, HandshakeTiming
 from hs_robot.handshake.metrics import quantiles, shake_errors_mm, side_view_angles_deg
 from hs_robot.handshake.model import HandshakeParams
@@ -367,22 +367,8 @@ def build_report(
         "shake_hz": settings.shake_hz,
         "python": platform.python_version(),
     }
-    report["grip"] = grip_summary(rec, (left.name, right.name))
-    for key, value in extras.items():
-        if key == "grip" and isinstance(value, Mapping):  # the backend's grip (the twin's
-            report["grip"] = _merged(report["grip"], value)  # contacts) refines it
-        else:
-            report.setdefault(key, value)
+    add_grip_and_backend_figures(report, rec, (left.name, right.name), extras)
     out: dict[str, Any] = json_safe(report)
     return out
 
-
-def _merged(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
-    """``base`` updated with ``extra``, tables merged key by key."""
-    out = dict(base)
-    for key, value in extra.items():
-        old = out.get(key)
-        out[key] = (_merged(old, value) if isinstance(old, Mapping) and isinstance(value, Mapping)
-                    else value)
-    return out
 

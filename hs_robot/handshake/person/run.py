@@ -33,7 +33,7 @@ from hs_robot.controllers import make_controller
 from hs_robot.errors import ConfigError
 from hs_robot.hal import Hal, SafeStopResult, make_backend
 from hs_robot.handshake.character import Character
-from hs_robot.handshake.grip import grip_summary
+from hs_robot.handshake.grip import add_grip_and_backend_figures
 from hs_robot.handshake.metrics import quantiles, shake_errors_mm, side_view_angles_deg
 from hs_robot.handshake.model import plan_handshake
 from hs_robot.handshake.person.interaction import HilSource, PersonHandshake
@@ -456,24 +456,10 @@ def build_report(settings: PersonSettings, characters: tuple[Character, Characte
         "safe_stop": None if hal.safe_stop_result is None else hal.safe_stop_result.as_dict(),
         "python": platform.python_version(),
     }
-    report["grip"] = grip_summary(rec, (left.name, right.name))
-    for key, value in extras.items():
-        if key == "grip" and isinstance(value, Mapping):  # the twin's contacts refine it
-            report["grip"] = _merged(report["grip"], value)
-        else:
-            report.setdefault(key, value)
+    add_grip_and_backend_figures(report, rec, (left.name, right.name), extras)
     out: dict[str, Any] = json_safe(report)
     return out
 
-
-def _merged(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
-    """``base`` updated with ``extra``, tables merged key by key."""
-    out = dict(base)
-    for key, value in extra.items():
-        old = out.get(key)
-        out[key] = (_merged(old, value) if isinstance(old, Mapping) and isinstance(value, Mapping)
-                    else value)
-    return out
 
 
 def _stats_mm(values: list[float]) -> dict[str, float | None]:
