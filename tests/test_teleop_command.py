@@ -102,3 +102,38 @@ def test_source_is_a_context_manager_with_a_narrow_interface() -> None:
     assert src.closed  # type: ignore[attr-defined]
     with pytest.raises(TypeError):
         OperatorSource()  # type: ignore[abstract]
+
+
+def test_a_wrapped_source_delegates_wait_duration_close_and_stats() -> None:
+    """A WrappedSource keeps the inner source's kind, waiting, duration, counters and close."""
+    from hs_robot.teleop.command import OperatorSource, WrappedSource
+
+    class Inner(OperatorSource):
+        kind = "joints"
+        closed = False
+
+        def poll(self, now: float) -> None:
+            return None
+
+        def wait(self, timeout_s: float) -> bool:
+            return True
+
+        @property
+        def duration_s(self) -> float:
+            return 4.0
+
+        def close(self) -> None:
+            self.closed = True
+
+        def stats(self) -> dict[str, int]:
+            return {"dropped": 2}
+
+    class Upper(WrappedSource):
+        def poll(self, now: float) -> None:
+            return self.inner.poll(now)
+
+    inner = Inner()
+    with Upper(inner) as w:
+        assert w.kind == "joints" and w.wait(0.1) and w.duration_s == 4.0
+        assert w.stats() == {"dropped": 2}
+    assert inner.closed

@@ -205,3 +205,34 @@ class OperatorSource(abc.ABC):
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close()
+
+
+class WrappedSource(OperatorSource):
+    """An operator source that changes what another one yields; the rest is the inner one's.
+
+    Subclasses implement :meth:`poll` (usually from ``self.inner.poll``); waiting, duration,
+    closing and the counters are the inner source's, so a wrapper over a socket still wakes
+    the loop when a datagram arrives.
+    """
+
+    def __init__(self, inner: OperatorSource) -> None:
+        """Wrap ``inner``: it yields the same kind of command."""
+        self.inner = inner
+        self.kind = inner.kind
+
+    def wait(self, timeout_s: float) -> bool:
+        """The inner source's wait."""
+        return self.inner.wait(timeout_s)
+
+    @property
+    def duration_s(self) -> float:
+        """How long the inner source has input for [s]."""
+        return self.inner.duration_s
+
+    def close(self) -> None:
+        """Close the inner source."""
+        self.inner.close()
+
+    def stats(self) -> dict[str, Any]:
+        """The inner source's figures."""
+        return self.inner.stats()

@@ -47,7 +47,7 @@ from hs_robot.handshake.person.prediction import PredictingSource, find_source
 from hs_robot.loop import Command, Frame
 from hs_robot.paths import min_jerk
 from hs_robot.sync.lag import LagConfig, LagEstimator
-from hs_robot.teleop.command import OperatorCommand, OperatorSource
+from hs_robot.teleop.command import OperatorCommand, OperatorSource, WrappedSource
 from hs_robot.teleop.engage import EngageRefusedError
 from hs_robot.teleop.source import FOLLOWING, TeleopSource
 
@@ -141,7 +141,7 @@ def _pattern_params() -> list[str]:
             if p not in ("centre", "direction")]
 
 
-class CaptureStamped(OperatorSource):
+class CaptureStamped(WrappedSource):
     """An operator source whose commands are stamped with the instant the person was there.
 
     Its commands show the person ``delay_s`` ago; they carry that instant (a camera's capture
@@ -149,8 +149,7 @@ class CaptureStamped(OperatorSource):
     """
 
     def __init__(self, inner: OperatorSource, delay_s: float) -> None:
-        self.inner = inner
-        self.kind = inner.kind
+        super().__init__(inner)
         self.delay_s = delay_s
 
     def poll(self, now: float) -> OperatorCommand | None:
@@ -163,29 +162,19 @@ class CaptureStamped(OperatorSource):
                                palm_normal=cmd.palm_normal, orientation=cmd.orientation,
                                grip=cmd.grip)
 
-    @property
-    def duration_s(self) -> float:
-        """How long the inner source has input for [s]."""
-        return self.inner.duration_s
-
-    def close(self) -> None:
-        """Close the inner source."""
-        self.inner.close()
-
     def stats(self) -> dict[str, Any]:
         """The inner source's figures and the capture delay."""
         return {**self.inner.stats(), "capture_delay_s": self.delay_s}
 
 
-class Stalling(OperatorSource):
+class Stalling(WrappedSource):
     """An operator source that goes silent ``stall_at_s`` after its first poll.
 
     A lost operator, rehearsed.
     """
 
     def __init__(self, inner: OperatorSource, stall_at_s: float) -> None:
-        self.inner = inner
-        self.kind = inner.kind
+        super().__init__(inner)
         self.stall_at_s = stall_at_s
         self._start: float | None = None
         self.withheld = 0
@@ -199,21 +188,12 @@ class Stalling(OperatorSource):
             return None
         return self.inner.poll(now)
 
-    @property
-    def duration_s(self) -> float:
-        """How long the inner source has input for [s]."""
-        return self.inner.duration_s
-
-    def close(self) -> None:
-        """Close the inner source."""
-        self.inner.close()
-
     def stats(self) -> dict[str, Any]:
         """The inner source's figures, the stall time and the commands withheld."""
         return {**self.inner.stats(), "stall_at_s": self.stall_at_s, "withheld": self.withheld}
 
 
-class GraspsOnContact(OperatorSource):
+class GraspsOnContact(WrappedSource):
     """A synthetic person who feels the partner's hand: its grip closes on contact.
 
     The wrapped source's grip is a timeline (the pattern closes its grip after its reach,
@@ -228,8 +208,7 @@ class GraspsOnContact(OperatorSource):
     """
 
     def __init__(self, inner: OperatorSource, grasp_s: float) -> None:
-        self.inner = inner
-        self.kind = inner.kind
+        super().__init__(inner)
         self.grasp_s = grasp_s
         self._touching = False
         self._t_contact: float | None = None
@@ -262,15 +241,6 @@ class GraspsOnContact(OperatorSource):
         return OperatorCommand(seq=cmd.seq, t=cmd.t, engaged=cmd.engaged, joints=cmd.joints,
                                position=cmd.position, palm_normal=cmd.palm_normal,
                                orientation=cmd.orientation, grip=grip)
-
-    @property
-    def duration_s(self) -> float:
-        """How long the inner source has input for [s]."""
-        return self.inner.duration_s
-
-    def close(self) -> None:
-        """Close the inner source."""
-        self.inner.close()
 
     def stats(self) -> dict[str, Any]:
         """The inner source's figures and when the person felt the contact."""

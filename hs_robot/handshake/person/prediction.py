@@ -55,7 +55,7 @@ import numpy.typing as npt
 from hs_robot.config import check_float
 from hs_robot.errors import ConfigError
 from hs_robot.sync.oscillator import ASSIST_WINDOW_S, AdaptiveOscillator, OscillatorConfig
-from hs_robot.teleop.command import OperatorCommand, OperatorSource
+from hs_robot.teleop.command import OperatorCommand, OperatorSource, WrappedSource
 
 SOURCE = "prediction"
 FloatArray = npt.NDArray[np.float64]
@@ -126,7 +126,7 @@ def parse_predict(value: str, source: str = "--predict-person") -> bool:
     return v == "on"
 
 
-class PredictingSource(OperatorSource):
+class PredictingSource(WrappedSource):
     """An operator source whose hand poses show the person's shake ahead by the latency.
 
     See the module docstring. The operator's arm (:class:`~.operator.OperatorArm`) tells it,
@@ -146,8 +146,7 @@ class PredictingSource(OperatorSource):
 
     def __init__(self, inner: OperatorSource, vertical: npt.ArrayLike, scale: float,
                  config: PredictionConfig | None = None, arm_scale: float = 1.0) -> None:
-        self.inner = inner
-        self.kind = inner.kind
+        super().__init__(inner)
         self.config = config or PredictionConfig()
         u = np.asarray(vertical, dtype=np.float64).reshape(3)
         n = float(np.linalg.norm(u))
@@ -288,23 +287,6 @@ class PredictingSource(OperatorSource):
         return OperatorCommand(seq=cmd.seq, t=cmd.t, engaged=cmd.engaged, joints=cmd.joints,
                                position=position, palm_normal=cmd.palm_normal,
                                orientation=cmd.orientation, grip=cmd.grip)
-
-    def wait(self, timeout_s: float) -> bool:
-        """The inner source's wait."""
-        return self.inner.wait(timeout_s)
-
-    @property
-    def duration_s(self) -> float:
-        """How long the inner source has input for [s]."""
-        return self.inner.duration_s
-
-    def close(self) -> None:
-        """Close the inner source."""
-        self.inner.close()
-
-    def stats(self) -> dict[str, Any]:
-        """The inner source's figures."""
-        return self.inner.stats()
 
     def summary(self) -> dict[str, Any]:
         """What the prediction did, for the report (SI)."""
