@@ -46,6 +46,15 @@ def test_the_table_shows_every_figure_against_its_target() -> None:
     assert "(110) ✗" in text and "0 dropped ✗" in text
 
 
+def test_the_no_wait_pose_row_is_a_figure_not_a_latency_target() -> None:
+    """Only the default pose stream is judged against the latency target; the no-wait row,
+    which waits up to a frame by design, shows its figures and its drops only."""
+    late = dict(_figures()["pose"], input_to_command_ms={"p50": 6.0, "p95": 9.0, "p99": 9.9,
+                                                         "max": 10.0, "count": 100})
+    rows = [r for r in bench.table(_figures(pose_no_wait=late)).splitlines() if "no wait" in r]
+    assert len(rows) == 1 and "p99 ≤" not in rows[0] and "0 dropped ✓" in rows[0]
+
+
 def test_windowed_motion_latency_finds_an_exact_delay() -> None:
     """Over 1 s windows of following frames, a follower that is an exact 30 ms copy of the
     leader gives 30 ms in every window; frames not following are left out."""

@@ -290,15 +290,19 @@ def table(d: Mapping[str, Any]) -> str:
         f"{_f(wf['p95'], '.1f')}); {_f(lf['rate_hz']['achieved'], '.1f')} Hz, read -> goal p95 "
         f"{_f(lf['input_to_command_ms']['p95'])} ms | p95 ≤ {t['motion_latency_p95_ms']:g}"
         f"{_mark(wf['p95'], t['motion_latency_p95_ms'])} |")
-    for label, p in (("frames wait for late input (default)", po), ("no wait", pn)):
+    for label, p, judged in (("frames wait for late input (default)", po, True),
+                             ("no wait", pn, False)):
         pl = p["input_to_command_ms"]
+        # The latency target is the default's; without the wait a datagram waits up to a frame
+        # for the next one by design, so that row is a figure, not a target.
+        latency_target = (f"p99 ≤ {t['pose_input_to_command_p99_ms']:g}"
+                          f"{_mark(pl['p99'], t['pose_input_to_command_p99_ms'])}, "
+                          if judged else "")
         rows.append(
             f"| pose stream at {d['rate_hz']:g} Hz on 127.0.0.1, {label}: send -> goal written "
             f"[ms] | p50 {_f(pl['p50'])} / p95 {_f(pl['p95'])} / p99 {_f(pl['p99'])}; "
             f"{p['sender']['sent']} sent, {p['accepted']} accepted, {p['superseded']} "
-            f"superseded, {p['dropped_total']} dropped | p99 ≤ "
-            f"{t['pose_input_to_command_p99_ms']:g}"
-            f"{_mark(pl['p99'], t['pose_input_to_command_p99_ms'])}, 0 dropped"
+            f"superseded, {p['dropped_total']} dropped | {latency_target}0 dropped"
             f"{_mark(p['dropped_total'], 0)} |")
     rows.append(
         f"| watchdog: last datagram -> hold [ms] | {_f(hold, '.1f')} (safe stop "
