@@ -239,6 +239,25 @@ def exit_status(fault: bool, outputs_ok: bool = True) -> int:
     return EXIT_OK if outputs_ok else EXIT_FAULT
 
 
+def fmt(v: Any, spec: str = ".2f") -> str:
+    """``v`` formatted with ``spec``, or ``-`` where the figure is None (not measured)."""
+    return "-" if v is None else format(v, spec)
+
+
+def finish_run(summary: str, result: Any, requested: Mapping[str, str | None]) -> int:
+    """End a run command: print its summary, say which outputs were written and how it ended.
+
+    ``result`` has ``outputs``, ``report["fault"]`` and ``safe_stop`` (a handshake, person or
+    teleop run); ``requested`` maps output names to the paths asked for.
+
+    Returns:
+        The exit status (:func:`exit_status`).
+    """
+    print(summary)
+    written = tell_outputs(result.outputs, requested)
+    return exit_status(tell_fault(result.report["fault"], result.safe_stop), written)
+
+
 __all__ = [
     "EXIT_FAULT",
     "EXIT_OK",
@@ -249,8 +268,10 @@ __all__ = [
     "SHAKES_HELP",
     "backend_options",
     "exit_status",
+    "finish_run",
     "flag_errors",
     "float_arg",
+    "fmt",
     "int_arg",
     "number",
     "pair",

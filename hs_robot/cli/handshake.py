@@ -8,14 +8,13 @@ from typing import TYPE_CHECKING, Any
 from hs_robot.cli.common import (
     SHAKES_HELP,
     backend_options,
-    exit_status,
+    finish_run,
     flag_errors,
     float_arg,
+    fmt,
     int_arg,
     number,
     pair,
-    tell_fault,
-    tell_outputs,
 )
 from hs_robot.loop.runner import RATE_RANGE_HZ
 
@@ -126,16 +125,10 @@ def run(args: argparse.Namespace) -> int:
     with flag_errors(only=RUN_FIELDS):
         result = run_handshake(settings, report_path=args.report, record_path=args.record,
                                plot_path=args.plot)
-    print(summary_table(result.report))
-    written = tell_outputs(result.outputs, {"report_path": args.report,
-                                            "record_path": args.record,
-                                            "plot_path": args.plot, "video": args.video})
-    fault = tell_fault(result.report["fault"], result.safe_stop)
-    return exit_status(fault, written)
+    return finish_run(summary_table(result.report), result, {
+        "report_path": args.report, "record_path": args.record, "plot_path": args.plot,
+        "video": args.video})
 
-
-def _fmt(v: Any, spec: str = ".2f") -> str:
-    return "-" if v is None else format(v, spec)
 
 
 def summary_table(r: dict[str, Any]) -> str:
@@ -145,26 +138,26 @@ def summary_table(r: dict[str, Any]) -> str:
         + (f" ({r['fault']})" if r.get("fault") else ""),
         "  contact point [mm]: "
         + ", ".join(f"{v * 1e3:.1f}" for v in r["contact_point_m"])
-        + f"   elbow distance {_fmt(r['elbow_distance_mm'], '.1f')} mm"
-        + f" (measured {_fmt(r['elbow_distance_measured_mm'], '.1f')} mm)"
-        + f"   shake {_fmt(r['shake_distance_mm'], '.1f')} mm"
-        + f" (measured {_fmt(r['shake_distance_measured_mm'], '.1f')} mm)",
+        + f"   elbow distance {fmt(r['elbow_distance_mm'], '.1f')} mm"
+        + f" (measured {fmt(r['elbow_distance_measured_mm'], '.1f')} mm)"
+        + f"   shake {fmt(r['shake_distance_mm'], '.1f')} mm"
+        + f" (measured {fmt(r['shake_distance_measured_mm'], '.1f')} mm)",
         "  side view, measured (planned): shake/elbow "
-        + f"{_fmt(r['shake_ratio'], '.3f')} ({_fmt(r['design_shake_ratio'], '.3f')})  "
-        + "  ".join(f"{k} {_fmt(v, '.1f')} ({_fmt((r['design_angles_deg'] or {}).get(k), '.1f')})"
+        + f"{fmt(r['shake_ratio'], '.3f')} ({fmt(r['design_shake_ratio'], '.3f')})  "
+        + "  ".join(f"{k} {fmt(v, '.1f')} ({fmt((r['design_angles_deg'] or {}).get(k), '.1f')})"
                     for k, v in r["angles_deg"].items()) + " [deg]",
         "  shake error [mm]     mean    std    max",
     ]
     for key, label in (("complete", "complete"), ("hand1", "hand 1 (left)"),
                        ("hand2", "hand 2 (right)")):
         e = r["shake_errors_mm"][key]
-        row = " ".join(f"{_fmt(e[k]):>6}" for k in ("mean", "std", "max"))
+        row = " ".join(f"{fmt(e[k]):>6}" for k in ("mean", "std", "max"))
         lines.append(f"    {label:<16} {row}")
     cs = r["controller_step_us"]
     lines.append(
-        f"  cost [µs]: left step {_fmt(cs['left']['median'], '.0f')}, right step "
-        f"{_fmt(cs['right']['median'], '.0f')}, frame {_fmt(r['frame_us']['median'], '.0f')} "
-        f"(p99 {_fmt(r['frame_us']['p99'], '.0f')}); limit violations {r['limit_violations']}; "
+        f"  cost [µs]: left step {fmt(cs['left']['median'], '.0f')}, right step "
+        f"{fmt(cs['right']['median'], '.0f')}, frame {fmt(r['frame_us']['median'], '.0f')} "
+        f"(p99 {fmt(r['frame_us']['p99'], '.0f')}); limit violations {r['limit_violations']}; "
         f"{r['frames']} frames at {r['rate_hz']:g} Hz"
     )
     grip = r.get("grip") or {}
@@ -173,11 +166,11 @@ def summary_table(r: dict[str, Any]) -> str:
         cells = []
         for name, g in arms.items():
             f = (g.get("force_n") or {}).get("median")
-            cells.append(f"{name} {_fmt(f)} (target {_fmt(g.get('force_target_n'))})")
+            cells.append(f"{name} {fmt(f)} (target {fmt(g.get('force_target_n'))})")
         extra = ""
         if grip.get("contact_fraction") is not None:
-            extra = (f"; contact {_fmt(grip['contact_fraction'])} of the shake, slip "
-                     f"{_fmt(grip.get('slip_mm'))} mm")
+            extra = (f"; contact {fmt(grip['contact_fraction'])} of the shake, slip "
+                     f"{fmt(grip.get('slip_mm'))} mm")
         lines.append("  grip force [N]: " + ", ".join(cells) + extra)
     for name, phases in r["phases"].items():
         lines.append(f"  {name:>5}: " + " → ".join(f"{p['state']}@{p['t_start_s']:.2f}s"

@@ -13,11 +13,10 @@ import argparse
 from typing import TYPE_CHECKING, Any
 
 from hs_robot.cli.common import (
-    exit_status,
+    finish_run,
     flag_errors,
     float_arg,
-    tell_fault,
-    tell_outputs,
+    fmt,
 )
 from hs_robot.errors import ConfigError
 
@@ -125,36 +124,29 @@ def person_settings(args: argparse.Namespace) -> PersonSettings:
             prediction=replace(PredictionConfig(), enabled=predict), duration_s=duration)
 
 
-#: Errors the run raises before anything moves that are about a flag's value.
-RUN_FIELDS = ("report_path", "record_path", "plot_path", "rate_hz")
 
 
 def run_person(args: argparse.Namespace) -> int:
     """``hs-robot handshake`` with a person on one side."""
+    from hs_robot.cli.handshake import RUN_FIELDS  # the same command's flags
     from hs_robot.handshake.person.run import run_person_handshake
 
     settings = person_settings(args)
     with flag_errors(only=RUN_FIELDS):
         result = run_person_handshake(settings, report_path=args.report,
                                       record_path=args.record, plot_path=args.plot)
-    print(person_summary(result.report))
-    written = tell_outputs(result.outputs, {"report_path": args.report,
-                                            "record_path": args.record,
-                                            "plot_path": args.plot, "video": args.video})
-    fault = tell_fault(result.report["fault"], result.safe_stop)
-    return exit_status(fault, written)
+    return finish_run(person_summary(result.report), result, {
+        "report_path": args.report, "record_path": args.record, "plot_path": args.plot,
+        "video": args.video})
 
-
-def _fmt(v: Any, spec: str = ".2f") -> str:
-    return "-" if v is None else format(v, spec)
 
 
 def _prediction_line(p: dict[str, Any]) -> str:
     if not p.get("active"):
         return f"off ({p.get('why_inactive') or 'off'})"
-    return (f"on, horizon {_fmt((p.get('horizon_s_median') or 0) * 1e3, '.0f')} ms at full "
-            f"weight for {_fmt(p.get('full_weight_s'))} s, peak offset "
-            f"{_fmt((p.get('peak_abs_offset_m') or 0) * 1e3, '.1f')} mm")
+    return (f"on, horizon {fmt((p.get('horizon_s_median') or 0) * 1e3, '.0f')} ms at full "
+            f"weight for {fmt(p.get('full_weight_s'))} s, peak offset "
+            f"{fmt((p.get('peak_abs_offset_m') or 0) * 1e3, '.1f')} mm")
 
 
 def person_summary(r: dict[str, Any]) -> str:
@@ -168,17 +160,17 @@ def person_summary(r: dict[str, Any]) -> str:
         f"handshake with a person ({op['source']} on {op['side']}) on {r['backend']}: outcome "
         f"{r['outcome']}" + (f" ({r['fault']})" if r.get("fault") else ""),
         f"  partner: dominance {pa['dominance']:.2f} (pull {pa['pull']:.2f}), sync to "
-        f"{pa['sync_to']}, reaction {_fmt(s['reaction_ms'], '.0f')} ms, contact at "
+        f"{pa['sync_to']}, reaction {fmt(s['reaction_ms'], '.0f')} ms, contact at "
         + ", ".join(f"{v * 1e3:.1f}" for v in r["contact_point_m"]) + " mm, released by "
         f"{pa['release_cause'] or '-'}",
         "  prediction over the input latency: " + _prediction_line(op.get("prediction") or {}),
-        f"  synchrony (vs the {s['reference']}): lock {_fmt(s['lock_cycles'])} cycles "
-        f"({_fmt(s['lock_s'])} s), phase RMS {_fmt(s['phase_rms_deg'], '.1f')} deg, PLV "
-        f"{_fmt(s['plv'], '.3f')}, |df| {_fmt(s['freq_error_hz'], '.3f')} Hz, person "
-        f"{_fmt(s['person_hz'])} Hz / partner {_fmt(s['partner_hz'])} Hz",
-        f"  hands: separation mean {_fmt(sep['mean'], '.1f')} / max {_fmt(sep['max'], '.1f')} mm;"
-        f" partner joints peak {_fmt(sp['max_fraction_of_no_load'] * 100, '.0f')} % of no-load "
-        f"(target <= 50 %); handshake {_fmt(s['duration_s'])} s",
+        f"  synchrony (vs the {s['reference']}): lock {fmt(s['lock_cycles'])} cycles "
+        f"({fmt(s['lock_s'])} s), phase RMS {fmt(s['phase_rms_deg'], '.1f')} deg, PLV "
+        f"{fmt(s['plv'], '.3f')}, |df| {fmt(s['freq_error_hz'], '.3f')} Hz, person "
+        f"{fmt(s['person_hz'])} Hz / partner {fmt(s['partner_hz'])} Hz",
+        f"  hands: separation mean {fmt(sep['mean'], '.1f')} / max {fmt(sep['max'], '.1f')} mm;"
+        f" partner joints peak {fmt(sp['max_fraction_of_no_load'] * 100, '.0f')} % of no-load "
+        f"(target <= 50 %); handshake {fmt(s['duration_s'])} s",
         f"  {r['frames']} frames at {r['rate_hz']:g} Hz; limit violations "
         f"{r['limit_violations']}; operator held {op['held_frames']} frames"
         + ("" if op["lost"] is None else f"; operator lost at {op['lost']['t_s']:.2f} s"),
@@ -186,12 +178,12 @@ def person_summary(r: dict[str, Any]) -> str:
     grip = r.get("grip") or {}
     arms = grip.get("arms") or {}
     if arms:
-        cells = [f"{name} {_fmt((g.get('force_n') or {}).get('median'))} (target "
-                 f"{_fmt(g.get('force_target_n'))})" for name, g in arms.items()]
+        cells = [f"{name} {fmt((g.get('force_n') or {}).get('median'))} (target "
+                 f"{fmt(g.get('force_target_n'))})" for name, g in arms.items()]
         extra = ""
         if grip.get("contact_fraction") is not None:
-            extra = (f"; contact {_fmt(grip['contact_fraction'])} of the shake, slip "
-                     f"{_fmt(grip.get('slip_mm'))} mm")
+            extra = (f"; contact {fmt(grip['contact_fraction'])} of the shake, slip "
+                     f"{fmt(grip.get('slip_mm'))} mm")
         lines.append("  grip force [N]: " + ", ".join(cells) + extra)
     for name, phases in r["phases"].items():
         lines.append(f"  {name:>5}: " + " → ".join(f"{p['state']}@{p['t_start_s']:.2f}s"

@@ -14,11 +14,10 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 from hs_robot.cli.common import (
     backend_options,
-    exit_status,
+    finish_run,
     flag_errors,
     float_arg,
-    tell_fault,
-    tell_outputs,
+    fmt,
 )
 from hs_robot.loop.runner import RATE_RANGE_HZ
 
@@ -168,14 +167,9 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if progress is not None:
             progress.close()
-    print(summary(result))
-    written = tell_outputs(result.outputs, {"report_path": args.report,
-                                            "record_path": args.record, "video": args.video})
-    return exit_status(tell_fault(result.report["fault"], result.safe_stop), written)
+    return finish_run(summary(result), result, {
+        "report_path": args.report, "record_path": args.record, "video": args.video})
 
-
-def _fmt(v: Any, spec: str = ".2f") -> str:
-    return "-" if v is None else format(v, spec)
 
 
 def summary(run: TeleopRun) -> str:
@@ -190,14 +184,14 @@ def summary(run: TeleopRun) -> str:
         f"teleop {r['source']} -> {r['backend']}/{r['arm']} ({r['mapping']}): outcome "
         f"{r['outcome']}" + (f" ({r['fault']})" if r["fault"] else ""),
         f"  {r['frames']} frames in {r['duration_s']:.2f} s at "
-        f"{_fmt(r['rate_hz']['achieved'], '.1f')} Hz (asked {r['rate_hz']['asked']:g}); "
+        f"{fmt(r['rate_hz']['achieved'], '.1f')} Hz (asked {r['rate_hz']['asked']:g}); "
         f"missed deadlines {r['missed_deadlines']}; "
         f"engaged {r['engaged_s']:.2f} s, {r['engage_events']} engage(s)",
-        f"  latency input->command [ms]: p50 {_fmt(lat['p50'])}  p95 {_fmt(lat['p95'])}  "
-        f"p99 {_fmt(lat['p99'])}; motion latency {_fmt(r['motion_latency_ms'], '.1f')} ms",
-        f"  tracking error: hand mean {_fmt(he['mean'])} / p95 {_fmt(he['p95'])} / max "
-        f"{_fmt(he['max'])} mm" + ("" if je["mean"] is None else
-                                   f"; joint max {_fmt(je['max'], '.4f')} rad"),
+        f"  latency input->command [ms]: p50 {fmt(lat['p50'])}  p95 {fmt(lat['p95'])}  "
+        f"p99 {fmt(lat['p99'])}; motion latency {fmt(r['motion_latency_ms'], '.1f')} ms",
+        f"  tracking error: hand mean {fmt(he['mean'])} / p95 {fmt(he['p95'])} / max "
+        f"{fmt(he['max'])} mm" + ("" if je["mean"] is None else
+                                   f"; joint max {fmt(je['max'], '.4f')} rad"),
         f"  stale: {stale['hold']} hold(s), {stale['stop']} stop(s); dropped: "
         + (", ".join(f"{k} {v}" for k, v in drops.items()) or "none")
         + f"; clipped: joint limit {clip['joint_limit']}, speed {clip['speed']}, workspace "
