@@ -412,22 +412,10 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
             return [0.0] * n
         a00, a01, a02, a11, a12, a22 = inverse3_sym(a)
         if damping2 is None:
-            h: list[float] = []
-            b0 = b1 = b2 = 0.0
-            for (wx, wy, wz), (jx, jy, jz), on in zip(axes, cols, active):
-                x = wx * mx + wy * my + wz * mz if on else 0.0
-                h.append(x)
-                b0 += jx * x
-                b1 += jy * x
-                b2 += jz * x
-            z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 J1 h
-            z1 = a01 * b0 + a11 * b1 + a12 * b2
-            z2 = a02 * b0 + a12 * b1 + a22 * b2
-            g: list[float] = []
+            g = _null_projected((mx, my, mz), axes, cols, active,
+                                (a00, a01, a02, a11, a12, a22))
             vx = vy = vz = 0.0  # w = sum g_i axis_i: the direction task moves by w x d_k
-            for x, (wx, wy, wz), (jx, jy, jz), on in zip(h, axes, cols, active):
-                gi = x - (jx * z0 + jy * z1 + jz * z2) if on else 0.0
-                g.append(gi)
+            for gi, (wx, wy, wz) in zip(g, axes):
                 vx += gi * wx
                 vy += gi * wy
                 vz += gi * wz
@@ -598,27 +586,35 @@ def _basis_step(rows_u: Sequence[tuple[Vec3, float]], axes: Sequence[Vec3],
     return [y0 * p + y1 * r for p, r in zip(basis[0], basis[1])]
 
 
+def _null_projected(u: Vec3, axes: Sequence[Vec3], cols: Sequence[Vec3],
+                    active: Sequence[bool], a_inv: Sym3) -> list[float]:
+    """N r for the row r_i = axis_i . u over the active joints, N = I - J1^T A^-1 J1.
+
+    ``a_inv`` is A^-1 (A = J1 J1^T over the active joints); inactive joints are 0.
+    """
+    a00, a01, a02, a11, a12, a22 = a_inv
+    ux, uy, uz = u
+    r: list[float] = []
+    b0 = b1 = b2 = 0.0
+    for (wx, wy, wz), (jx, jy, jz), on in zip(axes, cols, active):
+        x = wx * ux + wy * uy + wz * uz if on else 0.0
+        r.append(x)
+        b0 += jx * x
+        b1 += jy * x
+        b2 += jz * x
+    z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 J1 r
+    z1 = a01 * b0 + a11 * b1 + a12 * b2
+    z2 = a02 * b0 + a12 * b1 + a22 * b2
+    return [(x - (jx * z0 + jy * z1 + jz * z2)) if on else 0.0
+            for x, (jx, jy, jz), on in zip(r, cols, active)]
+
+
 def _projected_rows_step(rows_u: Sequence[tuple[Vec3, float]], axes: Sequence[Vec3],
                          cols: Sequence[Vec3], active: Sequence[bool], a_inv: Sym3,
                          damping2: float) -> list[float]:
     """The damped step on the tangent rows of several directions, each row projected by N."""
-    a00, a01, a02, a11, a12, a22 = a_inv
     es = [e for _, e in rows_u]
-    rows: list[list[float]] = []
-    for (ux, uy, uz), _ in rows_u:
-        r: list[float] = []
-        b0 = b1 = b2 = 0.0
-        for (wx, wy, wz), (jx, jy, jz), on in zip(axes, cols, active):
-            x = wx * ux + wy * uy + wz * uz if on else 0.0
-            r.append(x)
-            b0 += jx * x
-            b1 += jy * x
-            b2 += jz * x
-        z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 J1 r
-        z1 = a01 * b0 + a11 * b1 + a12 * b2
-        z2 = a02 * b0 + a12 * b1 + a22 * b2
-        rows.append([(x - (jx * z0 + jy * z1 + jz * z2)) if on else 0.0
-                     for x, (jx, jy, jz), on in zip(r, cols, active)])
+    rows = [_null_projected(u, axes, cols, active, a_inv) for u, _ in rows_u]
     step = [0.0] * len(active)
     for row, wk in zip(rows, solve_gram(rows, es, damping2)):
         step = [si + wk * ri for si, ri in zip(step, row)]
