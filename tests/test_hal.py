@@ -237,3 +237,16 @@ def test_hal_passes_the_frame_hooks_on(arms: dict[str, ArmModel]) -> None:
         assert hal.backend.time == pytest.approx(0.02)  # type: ignore[attr-defined]
         assert hal.health() == {"ok": True} and hal.report() == {"frames": 1}
     assert seen == [(0.02, frozenset({"x"}))]
+
+
+def test_a_backend_report_that_fails_gives_no_figures_and_is_logged(
+        arms: dict[str, ArmModel], caplog: pytest.LogCaptureFixture) -> None:
+    """Hal.report returns {} and logs the error when the backend's report raises."""
+
+    class Broken(MockBackend):
+        def report(self) -> dict[str, Any]:
+            raise RuntimeError("no figures today")
+
+    with Hal(Broken(arms), 0.02) as hal, caplog.at_level("ERROR"):
+        assert hal.report() == {}
+    assert "backend report failed: no figures today" in caplog.text

@@ -481,5 +481,13 @@ class Hal:
         return self.backend.health()
 
     def report(self) -> dict[str, Any]:
-        """The backend's figures for the run report (e.g. grip contact)."""
-        return self.backend.report()
+        """The backend's figures for the run report (e.g. grip contact).
+
+        A backend whose report fails gives none (the failure is logged): the run's own report
+        must still be written.
+        """
+        try:
+            return self.backend.report()
+        except Exception as exc:
+            log.error("backend report failed: %s", exc)
+            return {}

@@ -267,11 +267,7 @@ def run_handshake(
         with hal:  # a failed connect safe-stops and raises; the arms are safe after the block
             result = FrameRunner(hal, cfg, recorder).run(
                 InteractionSource(interaction, controllers))
-            extras: dict[str, Any] = {}
-            try:
-                extras = hal.report()
-            except Exception as exc:  # a report must still be written
-                log.error("backend report failed: %s", exc)
+            extras = hal.report()  # {} where the backend cannot report
         recording = recorder.arrays()
         report = build_report(settings, (left, right), interaction, result, hal, recording,
                               extras, plan_contact=plan.contact)

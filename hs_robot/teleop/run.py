@@ -320,11 +320,7 @@ def run_teleop(
         with signals.deferred():
             with hal:  # a failed connect safe-stops and raises; the arms are safe after it
                 result = FrameRunner(hal, cfg, recorder).run(source)
-                extras: dict[str, Any] = {}
-                try:
-                    extras = hal.report()
-                except Exception as exc:  # a report must still be written
-                    log.error("backend report failed: %s", exc)
+                extras = hal.report()  # {} where the backend cannot report
             source_stats = op.stats()
             recording = recorder.arrays() if recorder is not None else None
             report = build_report(settings, source, result, hal, extras, source_stats)

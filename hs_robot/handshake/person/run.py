@@ -269,11 +269,7 @@ def run_person_handshake(
         with signals.deferred():
             with hal:
                 result = FrameRunner(hal, cfg, recorder).run(source)
-                extras: dict[str, Any] = {}
-                try:
-                    extras = hal.report()
-                except Exception as exc:  # a report must still be written
-                    log.error("backend report failed: %s", exc)
+                extras = hal.report()  # {} where the backend cannot report
             source_stats = op.stats()
             recording = recorder.arrays()
             report = build_report(settings, (left, right), source, result, hal, recording,
