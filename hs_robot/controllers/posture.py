@@ -295,19 +295,12 @@ def goal_posture(arm: ArmModel, target: Vec3, q_from: Sequence[float],
         for seed in _restart_seeds(arm, q_from):
             q, err = polish(pol, seed, target)
             rough.append((err, q))
+    # The closed form is exact up to round-off (one polish pass removes that): its best two;
+    # otherwise the POLISHED best of the rough candidates (violations, restarts).
+    pool, keep = (exact, 2) if exact else (rough, POLISHED)
+    pool.sort(key=lambda c: c[0])
     best: Posture | None = None
-    if exact:
-        exact.sort(key=lambda c: c[0])
-        for _, q in exact[:2]:
-            # The closed form is exact up to round-off; one polish pass removes that.
-            qp, err = polish(pol, q, target)
-            cand = Posture(qp, err, move_seconds(q_from, qp, speed))
-            if best is None or _better(cand, best):
-                best = cand
-        assert best is not None
-        return best
-    rough.sort(key=lambda c: c[0])
-    for _, q in rough[:POLISHED]:
+    for _, q in pool[:keep]:
         qp, err = polish(pol, q, target)
         cand = Posture(qp, err, move_seconds(q_from, qp, speed))
         if best is None or _better(cand, best):
