@@ -118,7 +118,7 @@ def test_read_matches_servo_ticks_and_write_reaches_the_servos(
         for arm in ARMS:
             for k, s in enumerate(cfg.arms[arm].joints):
                 ticks = emu.servo(cfg.arms[arm].bus, s.id).present_position
-                assert q[arm][k] == pytest.approx(s.ticks_to_rad(ticks), abs=1e-12)
+                assert q[arm][k] == s.ticks_to_rad(ticks)  # the same arithmetic, exactly
         target = {arm: q[arm] + np.array([0.05, -0.05, 0.05, -0.05, 0.05]) for arm in ARMS}
         sent = hal.send(target)  # 0.05 rad is within one 60 Hz step of every joint
         np.testing.assert_allclose(sent["left"], target["left"])
@@ -173,6 +173,10 @@ def test_goal_ticks_are_the_config_mapping_clamped() -> None:
             for rad in rng.uniform(-3.5, 3.5, 200):
                 t = s.goal_ticks(float(rad))
                 assert t == min(max(s.rad_to_ticks(float(rad)), 200), 3900)
+                # The compiled conversion the backend's cycle inlines gives the same ticks.
+                c, d, per_rad, lo, hi = s.tick_scale
+                assert min(max(round(c + d * float(rad) * per_rad), lo), hi) == t
+                assert d * (t - c) / per_rad == s.ticks_to_rad(t)
                 expected = direction * (t - 2048 - offset) * 2 * math.pi / 4096
                 assert s.ticks_to_rad(t) == pytest.approx(expected, abs=1e-12)
 

@@ -783,6 +783,13 @@ def test_bus_sync_write_sends_the_sdk_group_sync_write_bytes() -> None:
     assert pkt.crc_ok and b"\xff\xff\xfd\xfd" in ours_stuffed[7:]
     assert pkt.params == struct.pack("<HH", A["goal_position"], 4) + b"".join(
         bytes((i,)) + (v & 0xFFFFFFFF).to_bytes(4, "little") for i, v in stuffed.items())
+    # 2- and 1-byte registers (signed values in two's complement) through the same packing.
+    for name, size, values in (("goal_pwm", 2, {1: -885, 2: 0, 3: 885}), ("led", 1, {1: 1, 3: 0})):
+        params = bus.sync_write_packet(name, values)
+        got = PacketParser().feed(params)[0].params
+        mask = (1 << (8 * size)) - 1
+        assert got == struct.pack("<HH", A[name], size) + b"".join(
+            bytes((i,)) + (v & mask).to_bytes(size, "little") for i, v in values.items())
 
 
 def test_spin_wait_never_hands_a_reply_over_early() -> None:

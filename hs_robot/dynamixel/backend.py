@@ -51,6 +51,7 @@ from hs_robot.dynamixel.bus import DynamixelBus
 from hs_robot.dynamixel.config import (
     FirmwareConfig,
     ServoConfig,
+    TickScale,
     default_config_path,
     load_firmware_config,
     load_ports_file,
@@ -150,8 +151,12 @@ class DynamixelBackend(Backend):
 
         self._workers: dict[str, BusWorker] = {}
         self._chains: dict[str, list[Slot]] = {}
+        # Per cycle conversions, compiled at connect: bus -> ID -> (arm, chain index or None
+        # for the gripper, its TickScale); arm -> (its bus, (ID, TickScale) per joint).
+        self._decode: dict[str, dict[int, tuple[str, int | None, TickScale]]] = {}
+        self._encode: dict[str, tuple[str, tuple[tuple[int, TickScale], ...]]] = {}
         self._n = {name: a.n for name, a in self.arms.items()}
-        self._q: dict[str, FloatArray] = {}
+        self._q: dict[str, list[float]] = {}
         self._gripper_q: dict[str, float] = {}
         self._gripper_force: dict[str, float | None] = {}
         self._grip_target: dict[str, bool] = {}  # arm -> its gripper holds a force target
@@ -231,6 +236,11 @@ class DynamixelBackend(Backend):
                 for arm in self.arms}
             self._grip_slots = {sl.arm: (w, sl) for w in workers.values() for sl in w.slots
                                 if sl.chain_index is None}
+            self._decode = {name: {sl.servo.id: (sl.arm, sl.chain_index, sl.servo.tick_scale)
+                                   for sl in w.slots} for name, w in workers.items()}
+            self._encode = {arm: (self.config.arms[arm].bus,
+                                  tuple((sl.servo.id, sl.servo.tick_scale) for sl in chain))
+                            for arm, chain in self._chains.items()}
             opts = self._opts
             self._sdk_latency_before = self.sdk.get_latency_timer()
             assumed = connect.set_sdk_latency(self.sdk, workers, opts.latency_timer_ms)
@@ -296,22 +306,26 @@ class DynamixelBackend(Backend):
             span[2] += 1
         else:
             span += [now, now, 1]
-        return {k: v.copy() for k, v in self._q.items()}
+        return {k: np.array(v) for k, v in self._q.items()}
 
     def _store_positions(self, ticks: Mapping[str, Mapping[int, int]]) -> None:
-        q = {name: np.empty(n, dtype=np.float64) for name, n in self._n.items()}
+        # Plain floats and the compiled conversions: this runs between a cycle's replies and
+        # its goal write, where every microsecond is bus time lost (ServoConfig.ticks_to_rad's
+        # arithmetic, in the same order).
+        q = {name: [0.0] * n for name, n in self._n.items()}
         for bus_name, values in ticks.items():
-            w = self._workers[bus_name]
+            decode = self._decode[bus_name]
             for i, t in values.items():
-                slot = w.by_id[i]
-                rad = slot.servo.ticks_to_rad(t)
-                if slot.chain_index is None:
-                    self._gripper_q[slot.arm] = rad
+                arm, k, (center, direction, per_rad, _, _) = decode[i]
+                rad = direction * (t - center) / per_rad
+                if k is None:
+                    w, slot = self._grip_slots[arm]
+                    self._gripper_q[arm] = rad
                     current = w.last_read.get(i, {}).get("present_current")
-                    self._gripper_force[slot.arm] = (
+                    self._gripper_force[arm] = (
                         None if current is None else force_from_current(slot.servo, current))
                 else:
-                    q[slot.arm][slot.chain_index] = rad
+                    q[arm][k] = rad
         self._q = q
 
     def write_grippers(self, commands: Mapping[str, GripCommand]) -> None:
@@ -376,8 +390,9 @@ class DynamixelBackend(Backend):
             raise TorqueDisabledError("dynamixel: goal written after a safe stop")
         goals: dict[str, dict[int, int]] = {name: dict(w.gripper_goal)
                                             for name, w in self._workers.items()}
+        encode = self._encode
         for arm_name, t in targets.items():
-            if arm_name not in self.arms:
+            if arm_name not in encode:
                 raise BackendError(f"dynamixel: no arm {arm_name!r}")
             # Plain floats: numpy's per-call costs exceed the arithmetic on a handful of joints.
             v = t.tolist() if isinstance(t, np.ndarray) and t.ndim == 1 else np.asarray(
@@ -385,9 +400,12 @@ class DynamixelBackend(Backend):
             # The sum of finite floats is finite (short of 1e308 rad, no joint angle either).
             if len(v) != self._n[arm_name] or not math.isfinite(sum(v)):
                 raise BackendError(f"dynamixel: bad target for {arm_name}: {v}")
-            bus_goals = goals[self.config.arms[arm_name].bus]
-            for slot, rad in zip(self._chains[arm_name], v):
-                bus_goals[slot.servo.id] = slot.servo.goal_ticks(rad)
+            bus_name, servos = encode[arm_name]
+            bus_goals = goals[bus_name]
+            # ServoConfig.goal_ticks, inlined with the compiled conversions (same arithmetic).
+            for (sid, (center, direction, per_rad, lo, hi)), rad in zip(servos, v):
+                tick = round(center + direction * rad * per_rad)
+                bus_goals[sid] = lo if tick < lo else hi if tick > hi else tick
         # A sync write has no replies: each bus's packet is handed to its port and not waited
         # for, so the buses' wire time overlaps; all are built before the first is written.
         write_all_goals(self._workers, goals)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import os
 import select
+import struct
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -113,6 +114,32 @@ class BusStats:
         }
 
 
+#: struct codes of an unsigned register value by size [bytes].
+_UNSIGNED = {1: "B", 2: "H", 4: "I"}
+
+
+@dataclass(frozen=True)
+class _WritePlan:
+    """A sync write of one register to a fixed list of servos, compiled once.
+
+    Attributes:
+        address, size: the register [bytes].
+        mask: ``Register.encode`` as a mask (two's complement of signed values).
+        params: packs ``address, size, (ID, value) * N`` into the instruction's parameters.
+    """
+
+    address: int
+    size: int
+    mask: int
+    params: struct.Struct
+
+    @classmethod
+    def compile(cls, reg: Register, n: int) -> _WritePlan:
+        """The plan for ``n`` servos."""
+        return cls(reg.address, reg.size, (1 << (8 * reg.size)) - 1,
+                   struct.Struct("<HH" + ("B" + _UNSIGNED[reg.size]) * n))
+
+
 @dataclass(frozen=True)
 class PingReply:
     """What one servo answered to a ping: model number and firmware version (None if unread)."""
@@ -195,7 +222,7 @@ class DynamixelBus:
         self._read_plans: dict[tuple[bool, tuple[tuple[int, tuple[str, ...]], ...]],
                                ReadPlan] = {}
         # (register name, IDs) -> the register, for sync writes already validated.
-        self._write_plans: dict[tuple[str, tuple[int, ...]], Register] = {}
+        self._write_plans: dict[tuple[str, tuple[int, ...]], _WritePlan] = {}
 
     # -- port ------------------------------------------------------------------------------
 
@@ -708,8 +735,8 @@ class DynamixelBus:
                 read-only.
         """
         ids = tuple(values)
-        reg = self._write_plans.get((name, ids))
-        if reg is None:  # checked once per register and ID list
+        plan = self._write_plans.get((name, ids))
+        if plan is None:  # checked and compiled once per register and ID list
             regs = [self.register(i, name) for i in ids]
             reg = regs[0]
             if any(r.address != reg.address or r.size != reg.size for r in regs):
@@ -717,13 +744,14 @@ class DynamixelBus:
                                    f"IDs {list(ids)}; cannot sync write")
             if not reg.writable:
                 raise BackendError(f"{self._where()}: register {name} is read-only")
-            self._write_plans[(name, ids)] = reg
-        size, encode = reg.size, reg.encode
-        params = bytearray((reg.address & 0xFF, reg.address >> 8, size & 0xFF, size >> 8))
+            plan = self._write_plans[(name, ids)] = _WritePlan.compile(reg, len(ids))
+        # One struct call packs the parameters (a goal write is on every cycle's critical path);
+        # ``& mask`` is Register.encode (two's complement of a signed value).
+        mask = plan.mask
+        args = [plan.address, plan.size]
         for i, v in values.items():
-            params.append(i)
-            params += encode(int(v)).to_bytes(size, "little")
-        return build_instruction(BROADCAST_ID, Instruction.SYNC_WRITE, params)
+            args += (i, int(v) & mask)
+        return build_instruction(BROADCAST_ID, Instruction.SYNC_WRITE, plan.params.pack(*args))
 
     def send_sync_write(self, name: str, ids: Sequence[int], packet: bytes) -> None:
         """Write a packet of :meth:`sync_write_packet` to the port (no replies).

@@ -29,7 +29,7 @@ import tempfile
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from hs_robot.arm import ArmDescription, JointSpec
 from hs_robot.config import get_float, get_int, get_str, load_toml
@@ -186,9 +186,33 @@ class ServoConfig:
         """Joint angle [rad] -> Goal Position [ticks] inside the servo's position limits."""
         return min(max(self.rad_to_ticks(rad), self.min_position_ticks), self.max_position_ticks)
 
+    @functools.cached_property
+    def tick_scale(self) -> TickScale:
+        """The numbers :meth:`ticks_to_rad` and :meth:`goal_ticks` compute with.
+
+        For loops that convert a whole bus or arm each cycle, where three method calls per servo
+        cost more than the arithmetic (a test checks both ways agree).
+        """
+        return TickScale(self._center_tick, self.direction, self.ticks_per_rad,
+                         self.min_position_ticks, self.max_position_ticks)
+
     def clamp_ticks(self, ticks: int) -> int:
         """``ticks`` clamped into the servo's position limits."""
         return min(max(ticks, self.min_position_ticks), self.max_position_ticks)
+
+
+class TickScale(NamedTuple):
+    """One servo's position conversion (see :attr:`ServoConfig.tick_scale`).
+
+    ``rad = direction * (ticks - center) / per_rad``; a goal is
+    ``round(center + direction * rad * per_rad)`` clamped into ``[lo, hi]``.
+    """
+
+    center: int
+    direction: int
+    per_rad: float
+    lo: int
+    hi: int
 
 
 @dataclass(frozen=True)
