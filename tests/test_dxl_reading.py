@@ -76,6 +76,33 @@ def test_replies_decode_whole_or_byte_by_byte_with_signs(fast: bool) -> None:
         assert c.values == {i: {"present_position": v} for i, v in values.items()}
 
 
+def test_fast_reply_in_one_piece_decodes_as_the_general_path() -> None:
+    """A whole, unstuffed fast reply (decoded in one struct call) gives the same values as
+    the same bytes fed one at a time through the packet parser, for servos reading different
+    registers of one range, with gaps and signs."""
+    cur = XL330["present_current"]
+    regs = {3: (POS,), 4: (cur, POS), 5: (POS, cur)}
+    plan = plan_read(regs, True)
+    assert plan.fast_layout is not None and plan.start == cur.address
+    data = {3: (None, 4000), 4: (-17, 12), 5: (300, -2)}
+    segments = []
+    for i, (c, p) in data.items():
+        raw = bytearray(plan.length)
+        raw[POS.address - plan.start:POS.end - plan.start] = POS.encode(p).to_bytes(4, "little")
+        if c is not None:
+            raw[0:2] = cur.encode(c).to_bytes(2, "little")
+        segments.append((0, i, bytes(raw)))
+    reply = build_fast_status(segments)
+    assert b"\xff\xff\xfd\xfd" not in reply and len(reply) == plan.reply_bytes
+    whole, split = ReplyCollector(plan), ReplyCollector(plan)
+    assert whole.feed(reply) and whole.exact
+    assert [split.feed(reply[k:k + 1]) for k in range(len(reply))][-1] and split.exact
+    expected = {3: {"present_position": 4000},
+                4: {"present_current": -17, "present_position": 12},
+                5: {"present_current": 300, "present_position": -2}}
+    assert whole.values == split.values == expected
+
+
 def test_fast_reply_failures_are_named() -> None:
     """A fast reply with a bad CRC, a slot from the wrong servo, a servo's error code or the
     wrong length fails the read with a message saying which; the alert bit alone does not."""

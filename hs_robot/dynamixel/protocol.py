@@ -22,6 +22,8 @@ from dataclasses import dataclass
 HEADER = b"\xff\xff\xfd\x00"
 _MARK = b"\xff\xff\xfd"
 _STUFFED = b"\xff\xff\xfd\xfd"
+#: The stuffed form of a header mark inside a packet (a packet without it needs no unstuffing).
+STUFFED = _STUFFED
 BROADCAST_ID = 0xFE
 MAX_ID = 0xFC
 #: Longest packet the parser accepts (LEN field); longer ones are treated as line noise.
@@ -391,6 +393,7 @@ __all__ = [
     "HEADER",
     "MAX_ID",
     "MAX_LENGTH",
+    "STUFFED",
     "ErrorCode",
     "FactoryReset",
     "HardwareError",

@@ -29,10 +29,13 @@ from dataclasses import dataclass
 from hs_robot.dynamixel.protocol import (
     ALERT_BIT,
     BROADCAST_ID,
+    HEADER,
+    STUFFED,
     ErrorCode,
     Instruction,
     PacketParser,
     build_instruction,
+    crc16,
 )
 from hs_robot.dynamixel.tables import Register
 
@@ -65,6 +68,11 @@ class ReadPlan:
         instruction: the instruction packet, byte for byte what ``GroupSyncRead`` sends.
         reply_bytes: bytes of the reply(ies) when nothing in them needs stuffing.
         fields: ID -> the registers decoded from its data.
+        fast_layout: a fast read's reply body (``ERR ID DATA CRC`` per servo, the last
+            without CRC) as one struct: per servo ERR, ID, its registers' values in
+            ``fields`` order, then the CRC (skipped by the decoder).
+        fast_slots: per servo in reply order (ID, register names, index of its ERR in the
+            unpacked tuple).
     """
 
     ids: tuple[int, ...]
@@ -74,6 +82,8 @@ class ReadPlan:
     instruction: bytes
     reply_bytes: int
     fields: Mapping[int, tuple[Field, ...]]
+    fast_layout: struct.Struct | None = None
+    fast_slots: tuple[tuple[int, tuple[str, ...], int], ...] = ()
 
     @property
     def kind(self) -> str:
@@ -100,11 +110,35 @@ def plan_read(regs: Mapping[int, Sequence[Register]], fast: bool) -> ReadPlan:
     n = len(ids)
     reply = (FAST_OVERHEAD + n * (length + FAST_PER_SERVO) - 2 if fast
              else n * (STATUS_OVERHEAD + length))
-    fields = {i: tuple(Field(r.name, r.address - start,
-                             struct.Struct(_FORMATS[(r.size, r.signed)])) for r in rs)
+    fields = {i: tuple(sorted((Field(r.name, r.address - start,
+                                    struct.Struct(_FORMATS[(r.size, r.signed)])) for r in rs),
+                              key=lambda f: f.offset))
               for i, rs in regs.items()}
+    layout, slots = _fast_layout(ids, length, fields) if fast else (None, ())
     return ReadPlan(ids, start, length, fast, build_instruction(BROADCAST_ID, inst, params),
-                    reply, fields)
+                    reply, fields, layout, slots)
+
+
+def _fast_layout(ids: tuple[int, ...], length: int, fields: Mapping[int, tuple[Field, ...]]
+                 ) -> tuple[struct.Struct | None, tuple[tuple[int, tuple[str, ...], int], ...]]:
+    """The fast reply body as one struct (see :class:`ReadPlan`); None where fields overlap."""
+    fmt = ["<"]
+    slots = []
+    index = 0
+    for k, i in enumerate(ids):
+        fmt.append("BB")
+        at = 0
+        for f in fields[i]:
+            if f.offset < at:
+                return None, ()
+            fmt.append("x" * (f.offset - at) + f.unpack.format.lstrip("<"))
+            at = f.offset + f.unpack.size
+        fmt.append("x" * (length - at))
+        if k < len(ids) - 1:
+            fmt.append("H")  # the running CRC (the SDK does not check these either)
+        slots.append((i, tuple(f.name for f in fields[i]), index))
+        index += 2 + len(fields[i]) + (1 if k < len(ids) - 1 else 0)
+    return struct.Struct("".join(fmt)), tuple(slots)
 
 
 def _error_text(code: int) -> str:
@@ -148,6 +182,16 @@ class ReplyCollector:
     def feed(self, data: bytes) -> bool:
         """Add received bytes; True once the read is over (success or failure)."""
         self.received += len(data)
+        plan = self.plan
+        if (len(data) == plan.reply_bytes and plan.fast_layout is not None and not self.done
+                and not self._parser.pending and data[:4] == HEADER
+                and data[4] == BROADCAST_ID and data[7] == Instruction.STATUS
+                and (data[5] | data[6] << 8) + 7 == len(data)
+                and crc16(data[:-2]) == data[-2] | data[-1] << 8
+                and STUFFED not in data):
+            # The whole fast reply in one piece, intact and unstuffed (the usual case): decoded
+            # in one struct call, without the parser (the general path gives the same values).
+            return self._fast_values(plan.fast_layout.unpack_from(data, 8))
         for pkt in self._parser.feed(data):
             if self.done:
                 self._extra = True  # bytes beyond the reply
@@ -187,6 +231,8 @@ class ReplyCollector:
         if len(body) != len(plan.ids) * step - 2:
             return self._fail(f"fast reply of {len(body)} bytes for {len(plan.ids)} servos, "
                               f"expected {len(plan.ids) * step - 2}")
+        if plan.fast_layout is not None:
+            return self._fast_values(plan.fast_layout.unpack_from(body))
         out = self.values
         for k, i in enumerate(plan.ids):
             off = k * step
@@ -197,6 +243,19 @@ class ReplyCollector:
                 return self._fail(f"ID {i} answered with a {_error_text(err & ~ALERT_BIT)}")
             out[i] = {f.name: f.unpack.unpack_from(body, off + 2 + f.offset)[0]
                       for f in plan.fields[i]}
+        self.done = True
+        return True
+
+    def _fast_values(self, values: tuple[int, ...]) -> bool:
+        """Check and keep a fast reply unpacked by the plan's ``fast_layout``."""
+        out = self.values
+        for k, (i, names, j) in enumerate(self.plan.fast_slots):
+            err, sid = values[j], values[j + 1]
+            if sid != i:
+                return self._fail(f"fast reply slot {k} from ID {sid}, expected ID {i}")
+            if err & ~ALERT_BIT:
+                return self._fail(f"ID {i} answered with a {_error_text(err & ~ALERT_BIT)}")
+            out[i] = dict(zip(names, values[j + 2:j + 2 + len(names)]))
         self.done = True
         return True
 
