@@ -15,6 +15,7 @@ from dxl_fixtures import relaxed_config
 from hs_robot.bench.bus import BusLimit, bus_limit, cycle_bytes
 from hs_robot.cli import main
 from hs_robot.dynamixel.config import default_config_path
+from hs_robot.realtime import DEFAULT_PRIORITY, current
 from hs_robot.resources import firmware_config_dir
 
 
@@ -58,8 +59,17 @@ def test_bench_reports_rate_limit_and_ratio_for_two_buses(
     """With no ports file the bench starts the emulator itself (one process per bus), runs both
     arms on the default two buses, and reports loop_hz, limit_hz (the slowest bus's limit for
     that configuration) and their ratio, with per-bus detail (the emulator's reply lateness too),
-    the bus processes' CPU time and no failed read."""
+    the bus processes' CPU time and no failed read. It asks for SCHED_FIFO by default, says
+    whether it got it (and why not), and gives this thread its policy back."""
+    before = current()
     r = _run(tmp_path)
+    assert current() == before
+    s = r["scheduling"]
+    assert s["requested_priority"] == DEFAULT_PRIORITY
+    if s["granted"]:
+        assert s["policy"] == "SCHED_FIFO" and s["priority"] == DEFAULT_PRIORITY
+    else:  # no permission here: the run went on under the normal policy, saying why
+        assert s["policy"] != "SCHED_FIFO" and s["note"]
     assert r["emulator"] == "one process per bus"
     assert r["cpu_ms_per_cycle"]["emulator"] > 0.0
     # The host's CPU per cycle: the whole process here (the emulator runs in its own).
@@ -85,8 +95,10 @@ def test_bench_on_one_shared_bus_counts_twelve_servos(tmp_path: Path) -> None:
     """On the shared-bus config both arms' twelve servos are on one bus, so the limit is that
     bus's 12-servo cycle; plain sync read and the in-process emulator can be chosen."""
     cfg = firmware_config_dir() / "koch_v1_1_shared_bus.toml"
-    r = _run(tmp_path, "--sync-read", "plain", "--emulator", "threads", config=cfg)
+    r = _run(tmp_path, "--sync-read", "plain", "--emulator", "threads", "--rt-priority", "0",
+             config=cfg)
     assert r["emulator"] == "in-process"
+    assert r["scheduling"]["requested_priority"] == 0 and not r["scheduling"]["granted"]
     assert r["cpu_ms_per_cycle"]["emulator"] > 0.0
     cpu = r["cpu_ms_per_cycle"]
     assert r["host_cpu_ms_per_cycle"] == pytest.approx(cpu["process"] - cpu["emulator"])

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -20,6 +23,7 @@ from hs_robot.dynamixel.health import hardware_error_text
 from hs_robot.dynamixel.settings import DynamixelOptions
 from hs_robot.errors import BackendError, ConfigError, HardwareFaultError, TorqueDisabledError
 from hs_robot.hal import Hal, make_backend
+from hs_robot.realtime import current
 
 if TYPE_CHECKING:
     from dxl_fixtures import EmulatorFixture
@@ -249,6 +253,7 @@ def test_unknown_option_and_arm_are_config_errors(dxl_emulator: EmulatorFixture)
         ({"fast_sync_read": "yes"}, "fast_sync_read: must be true, false or unset"),
         ({"verify_eeprom": 1}, "verify_eeprom: must be true or false"),
         ({"gripper_positions": {"left": math.nan}}, "gripper_positions.left: must be a finite"),
+        ({"rt_priority": 100}, r"rt_priority: must be an integer in \[0, 99\]"),
     ],
 )
 def test_options_are_validated_when_built(spec: dict[str, Any], needle: str) -> None:
@@ -257,6 +262,30 @@ def test_options_are_validated_when_built(spec: dict[str, Any], needle: str) -> 
     with pytest.raises(ConfigError, match=needle) as info:
         DynamixelOptions(**spec)
     assert str(info.value).startswith("backend dynamixel: ")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SCHED_FIFO is Linux's")
+def test_rt_priority_holds_sched_fifo_from_connect_to_disconnect(
+        dxl_emulator: EmulatorFixture) -> None:
+    """With rt_priority the thread that connects, and the bus threads it starts, run under
+    SCHED_FIFO until disconnect where the system grants it (else the normal policy, with the
+    reason in the report); after disconnect the thread has its policy back."""
+    before = current()
+    backend = _backend(dxl_emulator, rt_priority=9)
+    with Hal(backend, 1.0 / 60.0) as hal:
+        hal.send(hal.read())
+        s = backend.report()["dynamixel"]["scheduling"]
+        assert s["requested_priority"] == 9
+        if s["granted"]:
+            assert current().policy == "SCHED_FIFO" and current().priority == 9
+            bus_threads = [t for t in threading.enumerate() if t.name.startswith("dxl-")
+                           and not t.name.startswith("dxl-emulator") and t.native_id]
+            for t in bus_threads:
+                assert os.sched_getscheduler(t.native_id) == os.SCHED_FIFO
+        else:
+            assert current() == before and s["note"]
+    assert current() == before
+    assert backend.report()["dynamixel"]["scheduling"] == s  # still in the final report
 
 
 def test_options_typed_or_through_the_registry_build_the_same_backend(

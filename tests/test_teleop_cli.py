@@ -63,6 +63,9 @@ def test_synthetic_run_writes_report_and_recording(tmp_path: Path) -> None:
     (["--source", "pose", "--listen", "udp://0.0.0.0:0"], "--key"),
     (["--source", "pose", "--listen", "tcp://127.0.0.1:5555"], "ZeroMQ"),
     (["--source", "synthetic:circle", "--video", "x.mp4"], "does not take --video"),
+    (["--source", "synthetic:circle", "--rt-priority", "5"], "does not take --rt-priority"),
+    (["--source", "synthetic:circle", "--backend", "dynamixel", "--rt-priority", "100"],
+     "--rt-priority: value: must be an integer in [0, 99]"),
     (["--source", "synthetic:circle", "--controller", "nope"], "controller"),
     (["--source", "synthetic:spiral"], "unknown pattern"),
 ])

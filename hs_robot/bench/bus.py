@@ -21,6 +21,12 @@ its modelled time the emulator wrote a reply, on average (time the emulator adds
 would not; a timer wake-up, about 0.06 ms on a virtual machine, before the bus processes spun
 the last part of the wait).
 
+The bench runs under ``SCHED_FIFO`` (``rt_priority``, default
+:data:`~hs_robot.realtime.DEFAULT_PRIORITY`; 0: normal scheduling) where the system grants it,
+the emulator processes it starts inheriting the policy; ``scheduling`` in the figures says what
+was granted, so a run without the permission is not mistaken for one with it. The policy is
+the one a real run asks for with ``--rt-priority`` (the backend's ``rt_priority``).
+
 ``host_cpu_ms_per_cycle`` is the CPU time the host side (this process, without the threads of an
 in-process emulator) spends per cycle: on a machine whose cores the emulator shares, it is the
 other half of what decides the ratio.
@@ -38,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from hs_robot.config import check_float
+from hs_robot.realtime import DEFAULT_PRIORITY, check_priority, fifo
 
 #: Bytes on the wire (docs/reference/dynamixel-bus-timing.md).
 SYNC_WRITE_BASE, SYNC_WRITE_PER_SERVO = 14, 5  # 4-byte goals: header..CRC + (ID + 4) per servo
@@ -188,6 +195,7 @@ def measure(
     latency_ms: float = 1.0,
     sync_read: str = "auto",
     emulator: str = "processes",
+    rt_priority: int = DEFAULT_PRIORITY,
 ) -> dict[str, Any]:
     """Run the benchmark; return the figures (see the module docstring).
 
@@ -201,6 +209,8 @@ def measure(
             timer read from sysfs where it can be read).
         sync_read: ``auto`` (fast sync read where the firmware has it), ``fast`` or ``plain``.
         emulator: without ``ports_file``, ``processes`` (one per bus) or ``threads``.
+        rt_priority: SCHED_FIFO priority of this thread and of what it starts (the emulator,
+            the bus threads) while measuring, in [0, 99]; 0: normal scheduling.
 
     Raises (before anything runs):
         ConfigError: an argument outside its range or choices.
@@ -217,6 +227,7 @@ def measure(
     check_float(seconds, SOURCE, "seconds", lo=SECONDS_RANGE[0], hi=SECONDS_RANGE[1])
     check_float(latency_ms, SOURCE, "latency_ms", lo=LATENCY_MS_RANGE[0],
                 hi=LATENCY_MS_RANGE[1])
+    check_priority(rt_priority, SOURCE, "rt_priority")
     for name, value, choices in (("sync_read", sync_read, SYNC_READS),
                                  ("emulator", emulator, EMULATOR_KINDS)):
         if value not in choices:
@@ -224,7 +235,8 @@ def measure(
                               f"{value!r}")
     fw = load_firmware_config(config)
     arms = {name: ArmModel.default() for name in fw.arms}
-    with _ports(config, ports_file, emulator, latency_ms) as (ports, emu):
+    with fifo(rt_priority) as scheduling, _ports(config, ports_file, emulator,
+                                                latency_ms) as (ports, emu):
         # The packet timeouts need no option: connect measures the emulator's latency timer.
         options: dict[str, Any] = {"fast_sync_read": SYNC_READS[sync_read]}
         backend = make_backend("dynamixel", arms, config=config, ports_file=ports, **options)
@@ -298,6 +310,7 @@ def measure(
         "config": backend.config.source,
         "arms": sorted(arms),
         "emulator": EMULATOR_KINDS[emulator] if emu is not None else "external or hardware",
+        "scheduling": scheduling.as_report(),
         "cycles": cycles,
         "seconds": elapsed,
         "cycle_ms": {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90)),
@@ -312,6 +325,14 @@ def measure(
     }
 
 
+def _describe(s: Mapping[str, Any]) -> str:
+    if s["granted"]:
+        return f"SCHED_FIFO priority {s['priority']}"
+    if s["requested_priority"]:
+        return f"{s['policy']} (SCHED_FIFO {s['requested_priority']} refused: {s['note']})"
+    return str(s["policy"])
+
+
 def format_report(r: Mapping[str, Any]) -> str:
     """The figures as a short table."""
     lines = [
@@ -321,7 +342,8 @@ def format_report(r: Mapping[str, Any]) -> str:
         f"{r['seconds']:.1f} s, emulator {r['emulator']}",
         f"  cycle [ms]: median {r['cycle_ms']['median']:.2f}  p90 {r['cycle_ms']['p90']:.2f}  "
         f"p99 {r['cycle_ms']['p99']:.2f}  max {r['cycle_ms']['max']:.2f}",
-        f"  host CPU: {r['host_cpu_ms_per_cycle']:.3f} ms per cycle",
+        f"  host CPU: {r['host_cpu_ms_per_cycle']:.3f} ms per cycle; scheduling "
+        f"{_describe(r['scheduling'])}",
         "  CPU [ms/cycle]: " + "  ".join(f"{k} {v:.2f}" for k, v in
                                          r["cpu_ms_per_cycle"].items()) + f"  ({r['cores']} cores)",
         "  bus     N  baud      read   bytes  limit ms  limit Hz  reads  retries  failures"

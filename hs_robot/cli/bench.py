@@ -25,6 +25,7 @@ from hs_robot.cli.common import (
     print_progress,
     tell_outputs,
 )
+from hs_robot.realtime import DEFAULT_PRIORITY
 
 
 def register(sub: Any) -> None:
@@ -135,16 +136,21 @@ def _bus_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--emulator", choices=tuple(bus.EMULATOR_KINDS), default="processes",
                    help="without --ports-file: the emulator with one process per bus "
                    "(default) or on threads of this process")
+    p.add_argument("--rt-priority", default=str(DEFAULT_PRIORITY), metavar="N",
+                   help="SCHED_FIFO priority while measuring, 0..99 (default "
+                   f"{DEFAULT_PRIORITY}; 0: normal scheduling; refused without root, "
+                   "CAP_SYS_NICE or an rtprio limit, which the figures then say)")
 
 
 def _run_bus(args: argparse.Namespace) -> int:
     _check_json(args)
     seconds = float_arg(args.seconds, "--seconds")
     latency_ms = float_arg(args.latency_ms, "--latency-ms")
+    rt_priority = int_arg(args.rt_priority, "--rt-priority")
     with flag_errors():
         data = bus.measure(config=args.config, ports_file=args.ports_file, seconds=seconds,
                            latency_ms=latency_ms, sync_read=args.sync_read,
-                           emulator=args.emulator)
+                           emulator=args.emulator, rt_priority=rt_priority)
     return _finish(args, data, bus.format_report(data))
 
 

@@ -53,6 +53,7 @@ FIELD_FLAGS: dict[str, str] = {
     "view": "--view",
     "config": "--config",
     "ports_file": "--ports-file",
+    "rt_priority": "--rt-priority",
     "repeats": "--repeats",
     "static_targets": "--targets",
     "seed": "--seed",
@@ -146,6 +147,14 @@ def int_arg(text: str, option: str) -> int:
         return int(text)
     except ValueError:
         raise ConfigError(option, "value", f"{text!r} is not an integer") from None
+
+
+def add_rt_priority(group: Any) -> None:
+    """``--rt-priority N`` (the Dynamixel backend's ``rt_priority``) on an argument group."""
+    group.add_argument("--rt-priority", type=int, metavar="N",
+                       help="SCHED_FIFO priority of the bus loop, 1..99 (default: normal "
+                       "scheduling; needs root, CAP_SYS_NICE or an rtprio limit; 20 is a "
+                       "good choice)")
 
 
 def backend_options(args: argparse.Namespace, keys: Sequence[str]) -> dict[str, Any]:
@@ -266,6 +275,7 @@ __all__ = [
     "FIELD_FLAGS",
     "OUTPUT_NAMES",
     "SHAKES_HELP",
+    "add_rt_priority",
     "backend_options",
     "exit_status",
     "finish_run",

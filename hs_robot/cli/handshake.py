@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 from hs_robot.cli.common import (
     SHAKES_HELP,
+    add_rt_priority,
     backend_options,
     finish_run,
     flag_errors,
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
     from hs_robot.handshake.run import HandshakeSettings
 
 #: Flags that set backend options (their field names).
-BACKEND_FLAGS = ("video", "view", "config", "ports_file")
+BACKEND_FLAGS = ("video", "view", "config", "ports_file", "rt_priority")
 
 
 def register(sub: Any) -> None:
@@ -64,6 +65,7 @@ def register(sub: Any) -> None:
     g = p.add_argument_group("dynamixel backend")
     g.add_argument("--config", metavar="FILE", help="firmware_config servo configuration")
     g.add_argument("--ports-file", metavar="PATH", help="JSON {bus: port} (from hs-robot emulate)")
+    add_rt_priority(g)
     from hs_robot.cli.handshake_person import add_person_arguments
 
     add_person_arguments(p)

@@ -9,6 +9,7 @@ import argparse
 from typing import TYPE_CHECKING, Any
 
 from hs_robot.cli.common import (
+    add_rt_priority,
     backend_options,
     exit_status,
     flag_errors,
@@ -21,7 +22,7 @@ if TYPE_CHECKING:
     from hs_robot.replay import ReplayOptions, ReplayResult
 
 #: Flags that set backend options (their field names).
-BACKEND_FLAGS = ("video", "config", "ports_file")
+BACKEND_FLAGS = ("video", "config", "ports_file", "rt_priority")
 
 
 def register(sub: Any) -> None:
@@ -42,6 +43,7 @@ def register(sub: Any) -> None:
     g = p.add_argument_group("dynamixel backend")
     g.add_argument("--config", metavar="FILE", help="firmware_config servo configuration")
     g.add_argument("--ports-file", metavar="PATH", help="JSON {bus: port} (from hs-robot emulate)")
+    add_rt_priority(g)
     p.set_defaults(func=run)
 
 

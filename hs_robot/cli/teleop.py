@@ -13,6 +13,7 @@ import sys
 from typing import TYPE_CHECKING, Any, TextIO
 
 from hs_robot.cli.common import (
+    add_rt_priority,
     backend_options,
     finish_run,
     flag_errors,
@@ -26,7 +27,7 @@ if TYPE_CHECKING:
     from hs_robot.teleop.source import TeleopStatus
 
 #: Flags that set the follower backend's options (their field names).
-BACKEND_FLAGS = ("video", "config", "ports_file")
+BACKEND_FLAGS = ("video", "config", "ports_file", "rt_priority")
 #: Errors the run raises before anything moves that are about a flag's value: the output paths
 #: and the backend's check of the control rate.
 RUN_FIELDS = ("report_path", "record_path", "rate_hz")
@@ -88,6 +89,7 @@ def register(sub: Any) -> None:
     g = p.add_argument_group("dynamixel follower")
     g.add_argument("--config", metavar="F", help="the follower's firmware config")
     g.add_argument("--ports-file", metavar="P", help="JSON {bus: port} for the follower")
+    add_rt_priority(g)
     p.set_defaults(func=run)
 
 

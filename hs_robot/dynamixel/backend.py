@@ -90,6 +90,7 @@ from hs_robot.errors import (
 from hs_robot.hal.base import Backend, FloatArray
 from hs_robot.hal.gripper import GripCommand, GripState
 from hs_robot.hal.options import BackendOptions
+from hs_robot.realtime import Grant, Scheduling
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -173,6 +174,8 @@ class DynamixelBackend(Backend):
         self._cycle_span: list[float] = []
         self._final_stats: dict[str, dict[str, Any]] = {}
         self._sdk_latency_before: float | None = None
+        self._rt: Grant | None = None  # SCHED_FIFO from connect to disconnect (rt_priority)
+        self._scheduling: Scheduling | None = None
 
     def _descriptions(self, config: str | Path | None) -> dict[str, ArmDescription]:
         # Config arms the caller did not pass still need a description to validate against.
@@ -247,6 +250,15 @@ class DynamixelBackend(Backend):
             check = functools.partial(connect.open_and_check, source=self.config.source,
                                       verify_eeprom=opts.verify_eeprom,
                                       fast_option=opts.fast_sync_read)
+            if opts.rt_priority and self._rt is None:
+                # Before the bus threads start (they inherit the policy); released with the
+                # ports (_close_all), also when this connect fails.
+                self._rt = Grant(opts.rt_priority)
+                self._scheduling = self._rt.scheduling
+                if not self._scheduling.granted:
+                    log.warning("dynamixel: SCHED_FIFO priority %d refused (%s); running under "
+                                "%s", opts.rt_priority, self._scheduling.note,
+                                self._scheduling.policy)
             try:
                 self._on_buses(connect.probe_latency, workers)
                 connect.adopt_measured_latency(self.sdk, workers, assumed,
@@ -492,6 +504,9 @@ class DynamixelBackend(Backend):
         if self._sdk_latency_before is not None:  # the SDK's setting is process-wide
             self.sdk.set_latency_timer(self._sdk_latency_before)
             self._sdk_latency_before = None
+        if self._rt is not None:
+            self._rt.release()
+            self._rt = None
 
     # -- report ----------------------------------------------------------------------------
 
@@ -555,14 +570,18 @@ class DynamixelBackend(Backend):
         """Extras for the run report.
 
         Returns:
-            ``{"dynamixel": {"buses", "health", "cycles", "achieved_cycle_hz", "hints"}}``.
+            ``{"dynamixel": {"buses", "health", "cycles", "achieved_cycle_hz", "hints"}}``, and
+            ``"scheduling"`` (:meth:`hs_robot.realtime.Scheduling.as_report`) where
+            ``rt_priority`` asked for SCHED_FIFO.
         """
         stats = self.bus_stats() if self._workers else self._final_stats
         hz = self.achieved_cycle_hz
-        return {"dynamixel": {"config": self.config.source, "cycles": self.cycles,
-                              "achieved_cycle_hz": None if hz is None else round(hz, 1),
-                              "buses": stats, "health": self._health,
-                              "hints": self.hints(stats)}}
+        out = {"config": self.config.source, "cycles": self.cycles,
+               "achieved_cycle_hz": None if hz is None else round(hz, 1),
+               "buses": stats, "health": self._health, "hints": self.hints(stats)}
+        if self._scheduling is not None:
+            out["scheduling"] = self._scheduling.as_report()
+        return {"dynamixel": out}
 
     def check_rate(self, rate_hz: float) -> None:
         """Refuse a rate whose frames are further apart than half the shortest Bus Watchdog.

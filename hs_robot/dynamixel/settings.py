@@ -19,6 +19,7 @@ from hs_robot.dynamixel.config import ServoConfig
 from hs_robot.dynamixel.latency import check_latency_timer_ms
 from hs_robot.errors import ConfigError
 from hs_robot.hal.options import BackendOptions
+from hs_robot.realtime import check_priority
 
 #: Default period of the backend's health poll [s].
 DEFAULT_HEALTH_PERIOD_S = 0.5
@@ -41,6 +42,10 @@ class DynamixelOptions(BackendOptions):
             (0, 255] (None: see :mod:`hs_robot.dynamixel.latency`).
         verify_eeprom: check the EEPROM settings at connect.
         gripper_positions: arm name -> gripper angle [rad] to hold (absent: where it is).
+        rt_priority: SCHED_FIFO priority of the thread that connects, and of the bus threads,
+            from connect to disconnect (:mod:`hs_robot.realtime`), in [0, 99]; 0: normal
+            scheduling. Refused (no permission) the run goes on under the normal policy and
+            its report says why.
     """
 
     config: str | Path | None = None
@@ -51,8 +56,10 @@ class DynamixelOptions(BackendOptions):
     latency_timer_ms: float | None = None
     verify_eeprom: bool = True
     gripper_positions: Mapping[str, float] = field(default_factory=dict)
+    rt_priority: int = 0
 
     def __post_init__(self) -> None:
+        check_priority(self.rt_priority, _SOURCE, "rt_priority")
         for name in ("config", "ports_file"):
             value = getattr(self, name)
             if value is not None and not isinstance(value, (str, Path)):
