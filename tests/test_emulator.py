@@ -531,6 +531,31 @@ def test_cli_refuses_a_duration_that_is_not_a_positive_number(
     assert err.startswith("hs-robot: error: --duration") and err.count("\n") == 1
 
 
+@pytest.mark.parametrize("value", ["-1", "100", "x"])
+def test_cli_refuses_an_rt_priority_outside_0_to_99(
+        value: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """`hs-robot emulate --rt-priority 100` (or -1, x) exits 2 with one line naming the flag,
+    before any pty opens."""
+    from hs_robot.cli import main
+
+    assert main(["emulate", "--rt-priority", value, "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("hs-robot: error: --rt-priority") and err.count("\n") == 1
+
+
+def test_cli_serves_under_sched_fifo_where_granted(capsys: pytest.CaptureFixture[str]) -> None:
+    """`hs-robot emulate --rt-priority 3` says which policy its buses run under (SCHED_FIFO
+    where granted, else why not), serves, and leaves the caller's policy as it was."""
+    from hs_robot.cli import main
+    from hs_robot.realtime import current
+
+    before = current()
+    assert main(["emulate", "--rt-priority", "3", "--duration", "0.2", "--threads"]) == 0
+    out = capsys.readouterr().out
+    assert "scheduling: SCHED_FIFO priority 3" in out or "refused" in out
+    assert current() == before
+
+
 # -- wire-level details ------------------------------------------------------------------------
 
 

@@ -19,7 +19,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from hs_robot.cli.common import EXIT_OK, flag_errors, float_arg
+from hs_robot.cli.common import EXIT_OK, flag_errors, float_arg, int_arg
+from hs_robot.realtime import Grant, check_priority
 
 
 def register(sub: Any) -> None:
@@ -55,6 +56,10 @@ def register(sub: Any) -> None:
                    "one arm, RAD alone for every arm (e.g. 0.2 or left=0.2,right=0.25)")
     p.add_argument("--duration", metavar="S", default=None,
                    help="stop after S seconds, > 0 (default: run until SIGINT/SIGTERM)")
+    p.add_argument("--rt-priority", metavar="N", default="0",
+                   help="SCHED_FIFO priority of the bus processes (or threads), 0..99 "
+                   "(default 0: normal scheduling; as the host's --rt-priority; needs root, "
+                   "CAP_SYS_NICE or an rtprio limit)")
     p.add_argument("--threads", action="store_true",
                    help="run every bus on a thread of this process instead of one process per "
                    "bus (the buses then share one interpreter and answer later under load)")
@@ -87,6 +92,9 @@ def run(args: argparse.Namespace) -> int:
         with flag_errors():
             check_output_path(args.ports_file, "emulate", "ports_file")
     args.jaw_obstacles = _jaw_obstacles(args.jaw_obstacle)
+    args.rt_priority = int_arg(args.rt_priority, "--rt-priority")
+    with flag_errors():
+        check_priority(args.rt_priority, "emulate", "rt_priority")
     return _serve(args, duration)
 
 
@@ -121,8 +129,12 @@ def _serve(args: argparse.Namespace, duration: float | None) -> int:
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     ports_file = Path(args.ports_file) if args.ports_file else None
     final: dict[str, Any] = {}
+    # The bus processes (threads) started under the grant inherit its policy.
+    grant = Grant(args.rt_priority)
     try:
         ports = emu.start()
+        if args.rt_priority:
+            print(f"scheduling: {grant.scheduling.describe()}")
         for bus, path in ports.items():
             ids = [s.id for _, s in emu.config.servos_on_bus(bus)]
             baud = emu.config.buses[bus].baud
@@ -143,6 +155,7 @@ def _serve(args: argparse.Namespace, duration: float | None) -> int:
     finally:
         final = emu.stats()
         emu.stop()
+        grant.release()
         for s, h in previous.items():
             signal.signal(s, h)
         if ports_file is not None:
