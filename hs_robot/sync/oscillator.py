@@ -299,6 +299,24 @@ class AdaptiveOscillator:
             return None
         return fit
 
+    def seed(self, frequency_hz: float, phase: float, amplitude: float, offset: float) -> None:
+        """Start again from an estimate of the input (e.g. :mod:`hs_robot.sync.halfcycle`).
+
+        Its frequency (clamped to the range), its phase at the newest sample, amplitude and
+        centre; the history the acquisition aid fits is kept.
+
+        Raises:
+            ValueError: a non-finite value.
+        """
+        if not all(math.isfinite(v) for v in (frequency_hz, phase, amplitude, offset)):
+            raise ValueError("oscillator: a seed must be finite")
+        cfg = self.config
+        f = min(max(frequency_hz, cfg.min_hz), cfg.max_hz)
+        self._seed(Fit(f, offset, max(amplitude, 0.0), phase, 0.0))
+        if self._last is None:
+            self._last = offset + amplitude * math.cos(phase)
+        self._since_assist = 0.0
+
     def _seed(self, fit: Fit) -> None:
         self._omega = _TWO_PI * fit.frequency_hz
         self._mean_hz = fit.frequency_hz

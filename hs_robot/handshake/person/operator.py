@@ -429,6 +429,8 @@ class OperatorArm:
             x, y, z = target.tolist()  # this frame's target against this frame's hand
             mx, my, mz = measured.tolist()
             self.lag.add((x, y, z), (mx, my, mz))
+            if pred is not None and state == FOLLOWING:
+                pred.observe(z, mz)
         grip_v = _number(ex.get("operator/grip"))
         grip = None if not math.isfinite(grip_v) else grip_v
         if state == FOLLOWING:

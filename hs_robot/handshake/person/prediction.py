@@ -54,7 +54,14 @@ import numpy.typing as npt
 
 from hs_robot.config import check_float
 from hs_robot.errors import ConfigError
-from hs_robot.sync.oscillator import ASSIST_WINDOW_S, AdaptiveOscillator, OscillatorConfig
+from hs_robot.sync.halfcycle import HalfCycle, HalfCycleConfig
+from hs_robot.sync.lag import HarmonicLag, HarmonicLagConfig
+from hs_robot.sync.oscillator import (
+    ASSIST_MISMATCH,
+    ASSIST_WINDOW_S,
+    AdaptiveOscillator,
+    OscillatorConfig,
+)
 from hs_robot.teleop.command import OperatorCommand, OperatorSource, WrappedSource
 
 SOURCE = "prediction"
@@ -97,8 +104,9 @@ class PredictionConfig:
     lock_error: float = 0.35
     min_amplitude_m: float = 0.003
     confidence_rate: float = 10.0
+    follower_lag: HarmonicLagConfig = field(default_factory=HarmonicLagConfig)
     oscillator: OscillatorConfig = field(default_factory=lambda: OscillatorConfig(
-        initial_hz=3.0, smoothing_cycles=0.5))
+        initial_hz=3.0, smoothing_cycles=0.5, amplitude_rate=6.0))
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -164,6 +172,16 @@ class PredictingSource(WrappedSource):
         self._wanted = False
         self._following = False
         self._extra_s = 0.0
+        ocfg = self.config.oscillator
+        #: The operator arm's lag behind its targets at the shake (:meth:`observe`).
+        self.harmonic_lag = HarmonicLag(self.config.follower_lag)
+        # A turn of the person's hand counts once it came back by the stroke of the smallest
+        # shake the prediction acts on (twice ``min_amplitude_m``): above the input's noise.
+        self.half_cycle = HalfCycle(HalfCycleConfig(
+            min_hz=ocfg.min_hz, max_hz=ocfg.max_hz,
+            min_reversal=2.0 * self.config.min_amplitude_m * self.arm_scale))
+        #: How many times the first steady half cycle re-seeded the oscillator (0 or 1).
+        self.seeds = 0
         self._hw = 0.0  # the blended horizon before the confidence [s]
         #: The blend weight of the newest command, in [0, 1]: the share of the latency it
         #: was predicted over.
@@ -181,6 +199,28 @@ class PredictingSource(WrappedSource):
         self.confidence_last = 0.0
         self.bounded = 0
         self.predicted = 0
+
+    def observe(self, target_m: float, measured_m: float) -> None:
+        """The arm's vertical target this frame and its measured hand at the frame's start.
+
+        World vertical [m]. From the first contact on they give the arm's lag at the shake
+        (:class:`~hs_robot.sync.lag.HarmonicLag`, demodulated with the oscillator's phase now).
+        """
+        osc = self.oscillator
+        if not osc.started or self._t_last is None or self._now_last is None:
+            return
+        phase = osc.state.phase_at(self._now_last - self._t_last)
+        self.harmonic_lag.add(target_m, measured_m, phase)
+
+    @property
+    def follower_lag_s(self) -> float:
+        """The operator arm's lag behind its targets [s] that the prediction adds to the age.
+
+        At the shake's frequency (:meth:`observe`) once there is a figure, else the delay
+        measured by cross-correlation (:meth:`inform`).
+        """
+        lag = self.harmonic_lag.lag_s(self.oscillator.state.mean_hz)
+        return self._extra_s if lag is None else max(lag, 0.0)
 
     def inform(self, *, contact: bool, wanted: bool, following: bool, lag_s: float) -> None:
         """This frame's circumstances, before the poll.
@@ -253,9 +293,10 @@ class PredictingSource(WrappedSource):
                     osc.start(list(self._history), self._dt)
                 else:
                     osc.update(s, self._dt)
+                self._acquire(cmd.t, s)
         st = osc.state
         cfg = self.config
-        h = min(max(now - cmd.t, 0.0) + self._extra_s, cfg.max_horizon_s)
+        h = min(max(now - cmd.t, 0.0) + self.follower_lag_s, cfg.max_horizon_s)
         self.horizon_s = h
         goal = h if (self._wanted and self._following) else 0.0
         step = cfg.max_rate * elapsed
@@ -288,6 +329,24 @@ class PredictingSource(WrappedSource):
                                position=position, palm_normal=cmd.palm_normal,
                                orientation=cmd.orientation, grip=cmd.grip)
 
+    def _acquire(self, t: float, s: float) -> None:
+        """The first steady half cycle of the shake seeds the oscillator if it is far off.
+
+        Started from rest, the oscillator locks the phase within about half a cycle but learns
+        a frequency far from its initial one over one or two more, slipping meanwhile; the
+        person's first steady half cycle (:mod:`hs_robot.sync.halfcycle`, about 1.4 cycles
+        into the shake) gives the frequency within a few per cent. It seeds the oscillator
+        when the oscillator is more than the acquisition aid's mismatch (20 %) off it, once;
+        after that the oscillator (and its aid) go on alone.
+        """
+        est = self.half_cycle.add(t, s)
+        if est is None or est.half_cycles != 1:
+            return
+        osc = self.oscillator
+        if abs(osc.state.frequency_hz - est.frequency_hz) > ASSIST_MISMATCH * est.frequency_hz:
+            osc.seed(est.frequency_hz, est.phase, est.amplitude, est.offset)
+            self.seeds += 1
+
     def summary(self) -> dict[str, Any]:
         """What the prediction did, for the report (SI)."""
         st = self.oscillator.state
@@ -295,7 +354,10 @@ class PredictingSource(WrappedSource):
                 "peak_abs_offset_m": self.peak_abs_offset_m,
                 "oscillator_hz": st.mean_hz if self.oscillator.started else None,
                 "oscillator_amplitude_m": st.amplitude if self.oscillator.started else None,
-                "reseeds": self.oscillator.reseeds}
+                "reseeds": self.oscillator.reseeds, "half_cycle_seeds": self.seeds,
+                "follower_lag_s": self.follower_lag_s,
+                "follower_lag_at_shake_s": self.harmonic_lag.lag_s(st.mean_hz),
+                "follower_gain_at_shake": self.harmonic_lag.gain}
 
 
 def find_source(source: OperatorSource, kind: type[Any]) -> Any:
