@@ -48,10 +48,30 @@ def test_the_plan_has_a_grid_a_delay_and_a_sweep_row_for_each_setting(data: dict
     assert set(data["dominance"]["monotone"]) == {"frequency", "contact"}
 
 
+def test_the_delay_rows_with_the_prediction_are_run_over_more_noise_seeds(
+        data: dict[str, Any]) -> None:
+    """The row with the prediction again at seeds 1-4: one cell per backend and frequency with
+    a figure per seed, its worst and mean, and the counts in the summary."""
+    ds = data["delay_seeds"]
+    assert ds["seeds"] == [0, 1, 2, 3, 4] and ds["runs"] == 5
+    (cell,) = ds["cells"]
+    assert (cell["backend"], cell["hz"], cell["runs"]) == ("mock", 3.0, 5)
+    figures = list(cell["phase_rms_deg"].values())
+    assert cell["phase_rms_deg"]["0"] == \
+        data["delay"][0]["synchrony"]["versus"]["person"]["phase_rms_deg"]
+    assert cell["worst_deg"] == max(figures) == ds["worst_deg"]
+    assert cell["mean_deg"] == pytest.approx(sum(figures) / 5)
+    assert cell["meeting_target"] == sum(v <= bench.TARGETS["delay_phase_rms_deg_max"]
+                                         for v in figures) == ds["meeting_target"]
+    assert data["summary"]["delay_seed_runs"] == 5
+    assert data["summary"]["delay_seeds_phase_rms_deg_max"] == ds["worst_deg"]
+
+
 def test_the_table_shows_every_row_and_its_targets(data: dict[str, Any]) -> None:
     """The text has the grid with its targets, the delay rows, the sweep and the speeds."""
     text = bench.table(data)
-    for needle in ("grid (partner follows", "60 ms input delay", "dominance sweep",
+    for needle in ("grid (partner follows", "60 ms input delay", "over noise seeds 0,1,2,3,4",
+                   "dominance sweep",
                    "partner joint speeds", "monotone:", "grid rows meeting every target"):
         assert needle in text, needle
     assert text.count("mock ") >= 5
@@ -71,6 +91,8 @@ def test_bad_arguments_are_refused_before_anything_runs(tmp_path: Path,
     """An unknown backend or a frequency out of range is one line naming the flag, exit 2."""
     with pytest.raises(ConfigError, match="backends"):
         bench.measure(backends=("dynamixel",))
+    with pytest.raises(ConfigError, match="delay_seeds"):
+        bench.measure(delay_seeds=-1)
     assert main(["bench", "hil", "--backends", "gazebo"]) == 2
     assert "--backends" in capsys.readouterr().err
     assert main(["bench", "hil", "--frequencies", "12"]) == 2

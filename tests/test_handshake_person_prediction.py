@@ -236,3 +236,116 @@ def test_the_confidence_rises_at_its_rate_and_shortens_the_horizon() -> None:
     assert np.diff([f[0] for f in free]).max() > 2.0 * PredictionConfig().confidence_rate * DT
     assert all(0.0 <= hq <= c * h + 1e-12 for c, hq, h in limited)
     assert limited[-1][1] == pytest.approx(0.1, abs=1e-6)  # trusted: the whole latency
+
+
+class _Fading(_Sine):
+    """A person shaking steadily, then fading out over one cycle from ``t_fade`` on."""
+
+    def __init__(self, t_fade: float, **kw: float) -> None:
+        super().__init__(**kw)
+        self.t_fade = t_fade
+
+    def amplitude(self, t: float) -> float:
+        return self.amp * min(1.0, max(0.0, 1.0 - (t - self.t_fade) * self.hz))
+
+    def person_z(self, t: float) -> float:
+        return 0.2 + self.amplitude(t) * math.cos(2.0 * math.pi * self.hz * t)
+
+
+def _fade_run(config: PredictionConfig) -> tuple[float, float]:
+    """A 5 Hz person 100 ms late fades out at 3 s: the command's widest swing from the centre
+    from then on, and its widest once the delayed input is still [m]."""
+    inner = _Fading(3.0, delay_s=0.1, hz=5.0, amp=0.012)
+    src = PredictingSource(inner, (0.0, 0.0, 1.0), 1.0, config)
+    widest = still = 0.0
+    for now, c in _drive(src, 0.0, 4.5):
+        swing = abs(float(c.position[2]) - 0.2)
+        if now >= 3.0:
+            widest = max(widest, swing)
+        if now >= 3.0 + 1.0 / inner.hz + inner.delay_s:
+            still = max(still, swing)
+    return widest, still
+
+
+def test_as_the_person_s_shake_fades_the_prediction_fades_with_it() -> None:
+    """Over half a period of latency (5 Hz, 100 ms) the prediction adds the learned shake's
+    change, twice the shake if it were still there: as the person fades out, the command never
+    swings wider than the person did and is still once the input is. An amplitude learned over
+    half a cycle instead (the partner's rate) lags the fade, and the command swings wider than
+    the person and goes on shaking after they stopped."""
+    widest, still = _fade_run(PredictionConfig())
+    assert widest <= 1.05 * 0.012
+    assert still <= 5e-4
+    slow = replace(PredictionConfig(), oscillator=replace(PredictionConfig().oscillator,
+                                                          amplitude_rate=2.0))
+    widest_slow, still_slow = _fade_run(slow)
+    assert widest_slow > 1.1 * 0.012 and still_slow > 2e-3
+
+
+class _Starts(OperatorSource):
+    """A synthetic person (``HumanShake``) seen ``delay_s`` late, stamped with capture time."""
+
+    kind = "pose"
+
+    def __init__(self, hz: float, delay_s: float) -> None:
+        from hs_robot.teleop.patterns import HumanShake
+
+        self.person = HumanShake(hz=hz, amp_mm=12.0, noise_mm=1.0, seed=2)
+        self.delay_s = delay_s
+        self.seq = 0
+
+    def person_z(self, t: float) -> float:
+        return float(self.person(t).position[2])
+
+    def poll(self, now: float) -> OperatorCommand | None:
+        self.seq += 1
+        t = now - self.delay_s
+        return OperatorCommand(self.seq, t, True, position=(0.1, 0.0, self.person_z(t)))
+
+
+def test_a_shake_far_from_the_oscillator_s_first_frequency_is_seeded_from_its_first_half_cycle(
+        ) -> None:
+    """A person who starts shaking at 5 Hz at the contact, with the oscillator starting at
+    1.5 Hz: the person's first steady half cycle seeds it (once), and a cycle after that the
+    command shows the person now within a fifth of how far the delayed input is off."""
+    inner = _Starts(5.0, DELAY_S)
+    cfg = replace(PredictionConfig(), oscillator=replace(PredictionConfig().oscillator,
+                                                         initial_hz=1.5))
+    src = PredictingSource(inner, (0.0, 0.0, 1.0), 1.0, cfg)
+    s0, s1 = inner.person.segments["shake"]  # the person's time; seen DELAY_S later
+    seeded_at = None
+    errs_pred, errs_raw = [], []
+    for k in range(round((s1 - 0.3) / DT)):
+        now = k * DT
+        touching = now >= s0
+        src.inform(contact=touching, wanted=touching, following=True, lag_s=0.0)
+        c = src.poll(now)
+        assert c is not None
+        if seeded_at is None and src.seeds:
+            seeded_at = now
+        if seeded_at is not None and now >= seeded_at + 1.0 / 5.0:
+            errs_pred.append(float(c.position[2]) - inner.person_z(now))
+            errs_raw.append(inner.person_z(now - DELAY_S) - inner.person_z(now))
+    assert src.seeds == 1 and seeded_at is not None
+    assert (seeded_at - DELAY_S - s0) * 5.0 < 1.7  # in the person's cycles
+    rms = float(np.sqrt(np.mean(np.square(errs_pred))))
+    assert rms < 0.2 * float(np.sqrt(np.mean(np.square(errs_raw))))
+
+
+def test_the_prediction_leads_by_the_follower_s_lag_at_the_shake() -> None:
+    """Told a follower lag of 10 ms by the cross-correlation but shown an arm whose hand comes
+    40 ms after its targets at the shake, the prediction predicts over the input's age plus
+    40 ms once it has seen a cycle of the shake, and over age plus 10 ms before."""
+    inner = _Sine()
+    src = PredictingSource(inner, (0.0, 0.0, 1.0), 1.0)
+    targets: list[float] = []
+    before = None
+    for now, c in _drive(src, 0.0, 3.0, lag_s=0.01):
+        targets.append(float(c.position[2]))
+        if now < 0.7 + 0.5 / HZ:
+            before = src.horizon_s
+        lagged = targets[-5] if len(targets) >= 5 else targets[0]  # 4 frames late
+        src.observe(targets[-1], lagged)
+    assert before == pytest.approx(DELAY_S + 0.01, abs=1e-9)
+    assert src.follower_lag_s == pytest.approx(0.04, abs=0.004)
+    assert src.horizon_s == pytest.approx(DELAY_S + src.follower_lag_s, abs=1e-3)

@@ -1,6 +1,7 @@
-"""Synchrony building blocks: the adaptive-frequency oscillator, the dominance coupling, the
-online lag estimator, the offline Hilbert phase analysis, the reaction element and the approach
-reader. Signals are synthetic and sampled at 100 Hz; every check is about what is learned,
+"""Synchrony building blocks: the adaptive-frequency oscillator, its seeding from a shake's
+first steady half cycle, the dominance coupling, the online lag estimators (a delay, and the
+lag at the shake's frequency), the offline Hilbert phase analysis, the reaction element and the
+approach reader. Signals are synthetic and sampled at 100 Hz; every check is about what is learned,
 never about time taken."""
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ from hs_robot.sync import (
     dominant_hz,
     plv,
 )
-from hs_robot.sync.oscillator import fit_sinusoid, wrap
+from hs_robot.sync.halfcycle import HalfCycle, HalfCycleConfig
+from hs_robot.sync.lag import HarmonicLag, HarmonicLagConfig
+from hs_robot.sync.oscillator import ASSIST_MISMATCH, fit_sinusoid, wrap
 from hs_robot.teleop.patterns import HumanShake
 
 DT = 0.01
@@ -253,3 +256,137 @@ def test_approach_reader_takes_a_reach_and_not_a_shake_or_noise() -> None:
         assert not shake.update(k * DT, [0.0 + rng.normal(0, 1e-3), rng.normal(0, 1e-3), z])
     far = ApproachReader(shoulder, ApproachConfig(zone_m=0.1))
     assert not any(far.update(k * DT, [-0.3 + 0.2 * k * DT, 0.0, 0.1]) for k in range(20))
+
+
+@pytest.mark.parametrize(("hz", "amp_mm"), [(1.5, 40.0), (3.0, 20.0), (5.0, 12.0)])
+def test_half_cycle_reads_a_shake_from_its_first_steady_half_cycle(hz: float, amp_mm: float
+                                                                  ) -> None:
+    """Fed a person's hand from the grasp on (1 mm noise), the first estimate comes between one
+    and 1.7 cycles into the shake (not from the still hand, nor from the first, growing stroke)
+    with the frequency within 5 %, the phase within 15 degrees and the amplitude within 15 %."""
+    p, t, z = _person(hz, amp_mm)
+    s0, _ = p.segments["shake"]
+    hc = HalfCycle(HalfCycleConfig(min_reversal=0.006))
+    first = None
+    for k in range(round((s0 - 0.3) / DT), len(t)):
+        est = hc.add(float(t[k]), float(z[k]))
+        if est is not None:
+            first = (float(t[k]), est)
+            break
+    assert first is not None
+    when, est = first
+    assert 1.0 <= (when - s0) * hz <= 1.7
+    assert est.half_cycles == 1
+    assert est.frequency_hz == pytest.approx(hz, rel=0.05)
+    assert _phase_error_deg(p, when, est.phase) < 15.0
+    assert est.amplitude == pytest.approx(amp_mm * 1e-3, rel=0.15)
+
+
+def test_half_cycle_gives_nothing_for_a_still_hand_or_a_reach() -> None:
+    """A hand held still with 1 mm of noise, or reaching slowly forward and up, has no rhythm:
+    no estimate; a bad setting names its field."""
+    rng = np.random.default_rng(5)
+    still, reach = HalfCycle(HalfCycleConfig(min_reversal=0.006)), HalfCycle()
+    for k in range(500):
+        assert still.add(k * DT, 0.1 + float(rng.normal(0.0, 1e-3))) is None
+        s = min(k * DT / 0.9, 1.0)
+        assert reach.add(k * DT, 0.1 + 0.1 * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)) is None
+    with pytest.raises(ConfigError, match="steady_stroke"):
+        HalfCycleConfig(steady_stroke=0.0)
+
+
+def _lock_cycles(p: HumanShake, t: np.ndarray, z: np.ndarray, osc: AdaptiveOscillator,
+                 seeded: bool) -> float:
+    """Cycles from the shake's start until the oscillator is within 20 degrees of the person's
+    phase and 10 % of the frequency for a whole cycle (inf: never)."""
+    s0, s1 = p.segments["shake"]
+    hc = HalfCycle(HalfCycleConfig(min_reversal=0.006))
+    k0 = round((s0 - 0.1) / DT)
+    osc.start([float(z[k0])], DT)
+    ok = []
+    for k in range(k0 + 1, round(s1 / DT)):
+        osc.update(float(z[k]), DT)
+        est = hc.add(float(t[k]), float(z[k]))
+        if seeded and est is not None and est.half_cycles == 1 and \
+                abs(osc.state.frequency_hz - est.frequency_hz) > ASSIST_MISMATCH * est.frequency_hz:
+            osc.seed(est.frequency_hz, est.phase, est.amplitude, est.offset)
+        st = osc.state
+        ok.append((float(t[k]), t[k] > s0 and _phase_error_deg(p, float(t[k]), st.phase) < 20.0
+                   and abs(st.mean_hz - p.hz) < 0.1 * p.hz))
+    m = round(1.0 / (p.hz * DT))
+    for i in range(len(ok) - m):
+        if all(flag for _, flag in ok[i:i + m]):
+            return (ok[i][0] - s0) * p.hz
+    return math.inf
+
+
+def test_a_seeded_oscillator_locks_faster_than_one_from_rest() -> None:
+    """A person at 5 Hz and an oscillator that starts at 1.5 Hz: from rest it takes over three
+    cycles to lock; seeded from the person's first steady half cycle it locks within 2.5,
+    at least 0.75 of a cycle sooner, for every noise seed."""
+    cfg = OscillatorConfig(initial_hz=1.5, smoothing_cycles=0.5, amplitude_rate=6.0)
+    for seed in range(4):
+        p = HumanShake(hz=5.0, amp_mm=12.0, noise_mm=1.0, seed=seed)
+        t = np.arange(0.0, p.duration_s, DT)
+        z = np.array([p(float(x)).position[2] for x in t])
+        rest = _lock_cycles(p, t, z, AdaptiveOscillator(cfg), seeded=False)
+        seeded = _lock_cycles(p, t, z, AdaptiveOscillator(cfg), seeded=True)
+        assert seeded <= 2.5
+        assert rest >= seeded + 0.75
+
+
+def test_a_seed_sets_the_oscillator_s_state_and_a_bad_one_is_refused() -> None:
+    """Seeded, the oscillator holds the seed's frequency (within its range), phase, amplitude
+    and centre; a non-finite seed is refused."""
+    osc = AdaptiveOscillator(OscillatorConfig(max_hz=8.0))
+    osc.seed(4.0, 1.0, 0.01, 0.2)
+    st = osc.state
+    assert osc.started
+    assert (st.frequency_hz, st.mean_hz, st.amplitude, st.offset) == (4.0, 4.0, 0.01, 0.2)
+    assert st.phase == pytest.approx(1.0)
+    osc.seed(30.0, 0.0, 0.01, 0.2)
+    assert osc.state.frequency_hz == 8.0
+    with pytest.raises(ValueError, match="finite"):
+        osc.seed(math.nan, 0.0, 0.01, 0.2)
+
+
+def _servo(targets: np.ndarray, wn: float, zeta: float) -> np.ndarray:
+    """A second-order position servo following ``targets`` (one per frame), each frame's
+    position as measured at the frame's start (before that frame's target acts)."""
+    x, v, out = float(targets[0]), 0.0, []
+    n = 20
+    for u in targets:
+        out.append(x)
+        for _ in range(n):
+            a = wn * wn * (float(u) - x) - 2.0 * zeta * wn * v
+            v += a * DT / n
+            x += v * DT / n
+    return np.array(out)
+
+
+def test_harmonic_lag_measures_a_servos_phase_lag_at_the_shake() -> None:
+    """Targets shaking at 5 Hz on a slow drift, followed by a second-order servo: the lag at the
+    shake is its phase lag there plus half a frame (each target held over its frame), within 3
+    degrees, and its gain within 3 %, though the reference phase is off by a constant and 3 %
+    in frequency; a hand that does not move gives no figure."""
+    f, wn, zeta = 5.0, 2 * math.pi * 6.0, 0.6
+    k = np.arange(400)
+    tt = k * DT
+    targets = 0.1 + 0.01 * np.sin(2 * math.pi * f * tt) + 0.02 * tt
+    measured = _servo(targets, wn, zeta)
+    est = HarmonicLag()
+    for i in k:
+        est.add(float(targets[i]), float(measured[i]), 2 * math.pi * 1.03 * f * tt[i] + 0.7)
+    w = 2 * math.pi * f
+    h = wn * wn / complex(wn * wn - w * w, 2 * zeta * wn * w)
+    expected = -math.atan2(h.imag, h.real) + w * DT / 2  # the servo's, and the frame's hold
+    assert est.lag_rad is not None and est.gain is not None
+    assert math.degrees(est.lag_rad) == pytest.approx(math.degrees(expected), abs=3.0)
+    assert est.gain == pytest.approx(abs(h), rel=0.03)
+    assert est.lag_s(f) == pytest.approx(expected / w, abs=0.002)
+    still = HarmonicLag()
+    for i in k:
+        still.add(0.1, 0.1, 2 * math.pi * f * tt[i])
+    assert still.lag_rad is None and still.lag_s(f) is None
+    with pytest.raises(ConfigError, match="cycles"):
+        HarmonicLagConfig(cycles=0.1)

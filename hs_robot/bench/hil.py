@@ -16,7 +16,9 @@ tests; issue 11 section 5):
   prediction on the operator's side (the default; :mod:`hs_robot.handshake.person.prediction`)
   and the partner synchronising with the hand it holds, and without it, the partner
   synchronising with the person (predicting over the input latency with its own shake); and at
-  3 Hz with neither, for contrast. Each is judged against the person's own input;
+  3 Hz with neither, for contrast. Each is judged against the person's own input. The rows with
+  the prediction are run again with :data:`DELAY_SEEDS` more noise seeds: one seed's noise
+  decides where a short shake's first cycles fall, and a figure from one seed can be luck;
 - **dominance**: a person at 3 Hz with dominance 0.5, the partner preferring 2 Hz and sweeping its
   dominance 0 -> 1 (mock): its locked frequency and its point of contact;
 - **speed**: every run's partner joint speeds against 50 % of each servo's no-load speed;
@@ -49,6 +51,8 @@ CHIRPS = (0.0, 0.3, -0.3)
 BACKENDS = ("mock", "mujoco")
 NOISE_MM = 1.0
 DELAY_MS = 60.0
+#: The delay rows with the prediction are run with this many more noise seeds (seed + 1 ...).
+DELAY_SEEDS = 4
 RATE_HZ = 100.0
 #: The largest shake amplitude [mm], and the peak hand speed no shake exceeds [m/s].
 AMPLITUDE_MM = 40.0
@@ -158,11 +162,13 @@ def contact_fraction(contact: npt.ArrayLike, person_shoulder: npt.ArrayLike,
 def measure(*, backends: Sequence[str] = BACKENDS,
             frequencies: Sequence[float] = FREQUENCIES_HZ, rate_hz: float = RATE_HZ,
             seed: int = 0, dominance: Sequence[float] = SWEEP_DOMINANCE,
-            progress: Progress | None = None) -> dict[str, Any]:
+            delay_seeds: int = DELAY_SEEDS, progress: Progress | None = None
+            ) -> dict[str, Any]:
     """Every row of the module docstring; the benchmark's JSON data.
 
     Raises (before anything runs): ConfigError for an unknown backend, a frequency outside
-    [0.5, 8] Hz, a rate outside [20, 1000] Hz or a sweep dominance outside [0, 1].
+    [0.5, 8] Hz, a rate outside [20, 1000] Hz, a sweep dominance outside [0, 1] or more
+    than 20 extra delay seeds.
     """
     from hs_robot.handshake.character import facing_pair
     from hs_robot.outputs import machine_info
@@ -175,9 +181,14 @@ def measure(*, backends: Sequence[str] = BACKENDS,
     check_float(rate_hz, SOURCE, "rate_hz", lo=20.0, hi=1000.0)
     for d in dominance:
         check_float(float(d), SOURCE, "dominance", lo=0.0, hi=1.0)
+    if isinstance(delay_seeds, bool) or not isinstance(delay_seeds, int) or \
+            not 0 <= delay_seeds <= 20:
+        raise ConfigError(SOURCE, "delay_seeds", f"must be an integer in [0, 20], got "
+                          f"{delay_seeds!r}")
     plan: list[tuple[str, dict[str, Any]]] = []  # (label, arguments of _run)
     grid: list[dict[str, Any]] = []
     delay: list[dict[str, Any]] = []
+    seeded: list[dict[str, Any]] = []
     sweep: list[dict[str, Any]] = []
     for b in backends:
         for hz in frequencies:
@@ -196,6 +207,12 @@ def measure(*, backends: Sequence[str] = BACKENDS,
         plan.append((f"delay {b} 3 Hz sync to hand, predict off",
                      {"backend": b, "sync_to": "hand", "predict": False,
                       "spec": person_spec(3.0, delay_ms=DELAY_MS, seed=seed)}))
+    for b in backends:
+        for hz in frequencies:
+            for extra in range(seed + 1, seed + 1 + delay_seeds):
+                plan.append((f"seeds {b} {hz:g} Hz seed {extra}",
+                             {"backend": b, "sync_to": "hand", "predict": True,
+                              "spec": person_spec(hz, delay_ms=DELAY_MS, seed=extra)}))
     for d in dominance:
         plan.append((f"dominance {d:g}",
                      {"backend": "mock", "spec": person_spec(SWEEP_PERSON_HZ, seed=seed),
@@ -211,6 +228,10 @@ def measure(*, backends: Sequence[str] = BACKENDS,
         elif label.startswith("delay"):
             row["meets"] = _meets(row, delay=True)
             delay.append(row)
+        elif label.startswith("seeds"):
+            row["meets"] = _meets(row, delay=True)
+            row["seed"] = int(label.split()[-1])
+            seeded.append(row)
         else:
             row["dominance"] = float(label.split()[1])
             row["contact_fraction"] = contact_fraction(row["contact_point_m"],
@@ -231,11 +252,42 @@ def measure(*, backends: Sequence[str] = BACKENDS,
         "dominance": {"person_dominance": SWEEP_PERSON_DOMINANCE,
                       "person_hz": SWEEP_PERSON_HZ, "preferred_hz": SWEEP_PREFERRED_HZ,
                       "rows": sweep, "monotone": _monotone(sweep)},
-        "speed": _speed_summary(grid + delay + sweep),
-        "summary": _summary(grid, delay),
+        "delay_seeds": (over := _over_seeds(delay, seeded, seed)),
+        "speed": _speed_summary(grid + delay + seeded + sweep),
+        "summary": {**_summary(grid, delay), "delay_seed_runs": over["runs"],
+                    "delay_seed_runs_meeting_target": over["meeting_target"],
+                    "delay_seeds_phase_rms_deg_max": over["worst_deg"]},
         "targets": dict(TARGETS),
         "machine": machine_info(),
     }
+
+
+def _over_seeds(delay: list[dict[str, Any]], seeded: list[dict[str, Any]], seed: int
+                ) -> dict[str, Any]:
+    """The delay rows with the prediction over every noise seed.
+
+    Per backend and frequency: the worst and the mean phase RMS against the person, and how
+    many runs meet the target.
+    """
+    rows = [{**r, "seed": seed} for r in delay if r["predict"]] + seeded
+    cells: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        hz = r["label"].split()[2]
+        c = cells.setdefault(f"{r['backend']} {hz} Hz", {"backend": r["backend"],
+                                                          "hz": float(hz), "phase_rms_deg": {}})
+        c["phase_rms_deg"][str(r["seed"])] = r["synchrony"]["versus"]["person"]["phase_rms_deg"]
+    for c in cells.values():
+        vals = [v for v in c["phase_rms_deg"].values() if v is not None]
+        c["worst_deg"] = max(vals) if len(vals) == len(c["phase_rms_deg"]) else None
+        c["mean_deg"] = float(np.mean(vals)) if vals else None
+        c["meeting_target"] = sum(v <= TARGETS["delay_phase_rms_deg_max"] for v in vals)
+        c["runs"] = len(c["phase_rms_deg"])
+    worst = [c["worst_deg"] for c in cells.values()]
+    return {"seeds": sorted({r["seed"] for r in rows}), "cells": list(cells.values()),
+            "runs": len(rows), "meeting_target": sum(c["meeting_target"] for c in cells.values()),
+            "worst_deg": None if None in worst or not worst else max(worst),
+            "mean_deg": float(np.mean([c["mean_deg"] for c in cells.values()
+                                       if c["mean_deg"] is not None])) if cells else None}
 
 
 def _monotone(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -347,6 +399,18 @@ def table(data: dict[str, Any]) -> str:
             f"{_f(v['person']['phase_rms_deg'], '.1f'):>15} "
             f"{_f(v['person']['lag_ms'], '.1f'):>18} {_f(s['separation_mm']['mean'], '.1f'):>13}"
             + f"  {_mark(r['meets']['phase_rms_deg'])}")
+    ds = data["delay_seeds"]
+    lines += ["", f"{DELAY_MS:g} ms input delay, prediction on, over noise seeds "
+              + ",".join(str(x) for x in ds["seeds"])
+              + ": phase vs person [deg], worst / mean (runs within "
+              f"{TARGETS['delay_phase_rms_deg_max']:g} deg)"]
+    for c in ds["cells"]:
+        lines.append(f"{c['backend']:<7} {_f(c['hz'], 'g') + ' Hz':>8} "
+                     f"{_f(c['worst_deg'], '.1f'):>6} / {_f(c['mean_deg'], '.1f'):<5} "
+                     f"({c['meeting_target']} of {c['runs']})")
+    lines.append(f"over seeds: {ds['meeting_target']} of {ds['runs']} runs within "
+                 f"{TARGETS['delay_phase_rms_deg_max']:g} deg, worst {_f(ds['worst_deg'], '.1f')}"
+                 f" deg, mean {_f(ds['mean_deg'], '.1f')} deg")
     d = data["dominance"]
     lines += ["", f"dominance sweep (person {d['person_hz']:g} Hz, dominance "
               f"{d['person_dominance']:g}; partner prefers {d['preferred_hz']:g} Hz)",
@@ -374,5 +438,5 @@ def table(data: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["BACKENDS", "FREQUENCIES_HZ", "TARGETS", "amplitude_mm", "contact_fraction",
-           "measure", "person_spec", "table"]
+__all__ = ["BACKENDS", "DELAY_SEEDS", "FREQUENCIES_HZ", "TARGETS", "amplitude_mm",
+           "contact_fraction", "measure", "person_spec", "table"]

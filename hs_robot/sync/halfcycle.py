@@ -1,20 +1,22 @@
-"""A rhythm read from its turning points: frequency, phase and amplitude after half a cycle.
+"""A rhythm read from its strokes: frequency, phase and amplitude after one steady half cycle.
 
 An adaptive-frequency oscillator (:mod:`hs_robot.sync.oscillator`) started away from its
 input's frequency locks the phase within about half a cycle but learns the frequency over one
 or two more, and while the frequency is still off its phase slips again: on a shake of six
-cycles that is a third of it. A hand that shakes turns at the top and at the bottom of each
-stroke, and the time between two turns is half its period. :class:`HalfCycle` finds those
-turns in the input as it arrives (a turn counts once the input has come back from it by
+cycles that is a third of it. A hand that shakes goes up and down in strokes between turns;
+two strokes after each other take half its period. :class:`HalfCycle` finds the turns in the
+input as it arrives (a turn counts once the input has come back from it by
 :attr:`HalfCycleConfig.reversal_fraction` of the stroke so far, at least
-:attr:`HalfCycleConfig.min_reversal`), times each by the vertex of a parabola through the
-samples around it, and from the last two — when the strokes into and out of the older one are
-alike (:attr:`HalfCycleConfig.steady_stroke`): not the start of the first stroke from rest, nor
-the top of that first, growing stroke — gives an :class:`Estimate`: the frequency (half over
-their distance in time), the amplitude and centre (half their difference and their mean), and
-the phase now (0 at a top, pi at a bottom, advanced at that frequency since): what an
-oscillator can be seeded with (:meth:`~hs_robot.sync.oscillator.AdaptiveOscillator.seed`)
-after the first steady half cycle of a shake, about one and a quarter cycles into it.
+:attr:`HalfCycleConfig.min_reversal`). Two strokes in a row that are alike
+(:attr:`HalfCycleConfig.steady_stroke`: not a stroke from rest) give an :class:`Estimate`. Each
+of the two is timed where it crosses the centre of the newer one (a least-squares line through
+its samples within a quarter of that stroke of the centre): the steepest part, least moved by
+noise, where a turn is flat and noise moves its time most; and a zero crossing, which the first,
+growing stroke also makes on time. The frequency is half over the time between the crossings,
+the phase now -pi/2 at a rising crossing (pi/2 at a falling one) advanced at that frequency
+since, the amplitude and centre the newer stroke's: what an oscillator can be seeded with
+(:meth:`~hs_robot.sync.oscillator.AdaptiveOscillator.seed`) after the first steady half cycle
+of a shake, about one and a half cycles into it.
 """
 
 from __future__ import annotations
@@ -29,8 +31,8 @@ from hs_robot.config import check_float
 
 SOURCE = "half cycle"
 _TWO_PI = 2.0 * math.pi
-#: Samples each side of a turn that its parabola is fitted through.
-_VERTEX_HALF_WIDTH = 2
+#: A stroke is timed by its samples within this fraction of the newer stroke of the centre.
+_BAND = 0.25
 
 
 @dataclass(frozen=True)
@@ -43,9 +45,8 @@ class HalfCycleConfig:
         reversal_fraction: a turn counts once the input came back from it by this fraction of
             the stroke so far (the largest distance between two turns), in (0, 0.95].
         min_reversal: ... and by at least this, in the input's unit (above its noise), > 0.
-        steady_stroke: a half cycle gives an estimate when the strokes into and out of its
-            first turn are alike: the smaller at least this fraction of the larger, in
-            (0, 1].
+        steady_stroke: two strokes in a row give an estimate when they are alike: the
+            smaller at least this fraction of the larger, in (0, 1].
     """
 
     min_hz: float = 0.5
@@ -64,13 +65,13 @@ class HalfCycleConfig:
 
 
 class Estimate(NamedTuple):
-    """The rhythm from its last two turns, at the newest sample.
+    """The rhythm from its last two strokes, at the newest sample.
 
     Attributes:
-        frequency_hz: half over the time between the two turns [Hz].
+        frequency_hz: half over the time between their crossings of the centre [Hz].
         phase: at the newest sample [rad] (cosine convention: 0 at a top).
-        amplitude: half the difference of the two turns, in the input's unit.
-        offset: their mean, in the input's unit.
+        amplitude: half the newer stroke, in the input's unit.
+        offset: its middle, in the input's unit.
         half_cycles: how many half cycles gave an estimate so far (1: this is the first).
     """
 
@@ -82,7 +83,7 @@ class Estimate(NamedTuple):
 
 
 class HalfCycle:
-    """Turning points of an input as it arrives, and the rhythm they give.
+    """Turns and strokes of an input as it arrives, and the rhythm they give.
 
     Args:
         config: what counts as a turn.
@@ -94,24 +95,19 @@ class HalfCycle:
 
     def reset(self) -> None:
         """Forget every turn (a new shake)."""
-        self._t_last: float | None = None
-        # (time, value, +1 top / -1 bottom, the stroke into it)
-        self._turns: list[tuple[float, float, int, float]] = []
-        self._extreme: tuple[float, float] | None = None  # the running candidate (t, value)
-        self._sense = 0  # +1 while rising (looking for a top), -1 falling, 0 not yet known
+        self._samples: list[tuple[float, float]] = []  # since the second-newest turn
+        self._turns: list[tuple[float, float]] = []  # (time, value), the last three
         self._start: float | None = None  # the first sample's value
-        self._pending: list[tuple[float, float]] = []  # samples after the candidate
-        self._before: list[tuple[float, float]] = []  # samples up to the candidate
+        self._extreme: tuple[float, float] | None = None  # the candidate turn (t, value)
+        self._sense = 0  # +1 rising (the next turn a top), -1 falling, 0 not known yet
         #: How many half cycles gave an estimate so far.
         self.half_cycles = 0
-        #: The newest estimate (None before the second turn).
+        #: The newest estimate (None before the first).
         self.estimate: Estimate | None = None
 
     def _stroke(self) -> float:
-        """The largest distance between the last turns (and the running candidate)."""
-        vals = [v for _, v, _, _ in self._turns]
-        if not vals and self._start is not None:
-            vals.append(self._start)
+        """The largest distance between the last turns (and the candidate)."""
+        vals = [v for _, v in self._turns] or ([] if self._start is None else [self._start])
         if self._extreme is not None:
             vals.append(self._extreme[1])
         return max(vals) - min(vals) if vals else 0.0
@@ -120,91 +116,81 @@ class HalfCycle:
         """Take the newest sample at time ``t`` [s]; return a new estimate on a new turn.
 
         Returns:
-            The estimate from the two newest turns when this sample confirmed a turn (and
-            the half cycle between them lies inside the frequency range), else None.
+            The estimate from the two newest strokes when this sample confirmed a turn, the
+            strokes are alike and the half cycle lies inside the frequency range; else None.
         """
         if not (math.isfinite(t) and math.isfinite(value)):
             return None
-        if self._t_last is not None and t <= self._t_last:
+        if self._samples and t <= self._samples[-1][0]:
             return None  # not newer
-        self._t_last = t
-        if self._extreme is not None and t - self._extreme[0] > 1.0 / self.config.min_hz:
-            # No turn for longer than the slowest half cycle: no rhythm; start again here.
-            self.reset()
-            self._t_last = t
+        cfg = self.config
+        if self._extreme is not None and t - self._extreme[0] > 1.0 / cfg.min_hz:
+            self.reset()  # no turn for longer than the slowest half cycle: no rhythm
+        self._samples.append((t, value))
         if self._start is None:
             self._start = value
             self._extreme = (t, value)
-            self._before = [(t, value)]
             return None
         assert self._extreme is not None
         te, ve = self._extreme
-        if self._sense == 0:  # which way it goes first decides what the first turn is
+        if self._sense == 0:  # the first way it goes decides what the first turn is
             self._sense = 1 if value > ve else -1 if value < ve else 0
             self._extreme = (t, value)
-            self._before = [*self._before, (t, value)][-(_VERTEX_HALF_WIDTH + 1):]
             return None
-        if (value - ve) * self._sense > 0:  # further the same way: a new candidate
-            self._before = [*self._before, *self._pending, (t, value)][-(_VERTEX_HALF_WIDTH + 1):]
-            self._pending = []
+        if (value - ve) * self._sense >= 0.0:  # further the same way: a new candidate
             self._extreme = (t, value)
             return None
-        self._pending.append((t, value))
-        cfg = self.config
-        reversal = max(cfg.min_reversal, cfg.reversal_fraction * self._stroke())
-        if (ve - value) * self._sense < reversal:
+        if (ve - value) * self._sense < max(cfg.min_reversal,
+                                            cfg.reversal_fraction * self._stroke()):
             return None
-        # A turn: time it by the vertex of a parabola through the samples around it.
-        pts = self._before + self._pending[:_VERTEX_HALF_WIDTH]
-        tt = self._vertex(pts, te)
-        before = self._turns[-1][1] if self._turns else self._start
-        assert before is not None
-        self._turns.append((tt, ve, self._sense, abs(ve - before)))
-        self._turns = self._turns[-3:]
+        # A turn at the candidate; the next candidate is the furthest sample back since it.
+        self._turns = [*self._turns, (te, ve)][-3:]
         self._sense = -self._sense
-        # The samples after the turn start the search for the next one.
-        after = self._pending
-        k = int(np.argmax([v * self._sense for _, v in after]))
-        self._extreme = after[k]
-        self._before = after[max(0, k - _VERTEX_HALF_WIDTH):k + 1]
-        self._pending = after[k + 1:]
-        if len(self._turns) < 2:
+        after = [(ts, vs) for ts, vs in self._samples if ts > te]
+        self._extreme = max(after, key=lambda p: p[1] * self._sense)
+        if len(self._turns) < 3:
             return None
-        (t1, v1, _, into), (t2, v2, s2, out) = self._turns[-2], self._turns[-1]
-        half = t2 - t1
-        # Half a cycle between two turns of one steady stroke: the strokes into and out of the
-        # older turn alike. Not from the start of the first stroke (rest, or the noise about
-        # it), nor from the top of the first, growing stroke.
-        if not (half > 0.0 and min(into, out) >= cfg.steady_stroke * max(into, out)):
+        (t0, v0), (t1, v1), (t2, v2) = self._turns
+        samples = self._samples
+        self._samples = [p for p in samples if p[0] >= t1]  # the next pair starts at t1
+        a, b = abs(v1 - v0), abs(v2 - v1)
+        if min(a, b) < cfg.steady_stroke * max(a, b):
+            return None  # the first, growing stroke (or a stroke from rest)
+        # Both strokes timed where they cross the centre of the newer, steady one: the shake's
+        # centre, which a growing first stroke also crosses on time.
+        centre, half = 0.5 * (v1 + v2), _BAND * b
+        ca = self._crossing(t0, t1, centre, half, v1 > v0, samples)
+        cb = self._crossing(t1, t2, centre, half, v2 > v1, samples)
+        if ca is None or cb is None or not cb > ca:
             return None
-        f = 0.5 / half
+        f = 0.5 / (cb - ca)
         if not cfg.min_hz <= f <= cfg.max_hz:
             return None
         self.half_cycles += 1
-        phase0 = 0.0 if s2 > 0 else math.pi
-        phase = math.remainder(phase0 + _TWO_PI * f * (t - t2), _TWO_PI)
-        self.estimate = Estimate(f, phase, 0.5 * abs(v2 - v1), 0.5 * (v1 + v2),
-                                 self.half_cycles)
+        # Rising through the centre: cos phase = 0 and growing, phase = -pi/2.
+        phase_b = -0.5 * math.pi if v2 > v1 else 0.5 * math.pi
+        phase = math.remainder(phase_b + _TWO_PI * f * (t - cb), _TWO_PI)
+        self.estimate = Estimate(f, phase, 0.5 * b, 0.5 * (v1 + v2), self.half_cycles)
         return self.estimate
 
     @staticmethod
-    def _vertex(pts: list[tuple[float, float]], t_peak: float) -> float:
-        """The time of the vertex of the least-squares parabola through ``pts``.
+    def _crossing(ta: float, tb: float, level: float, half: float, rising: bool,
+                  samples: list[tuple[float, float]]) -> float | None:
+        """When the stroke between ``ta`` and ``tb`` crossed ``level`` [s].
 
-        ``t_peak`` (the extreme sample's time) when there are too few points or the vertex
-        lies outside them.
+        A least-squares line through its samples within ``half`` of the level, solved for the
+        level; None with fewer than two such samples or a line the wrong way.
         """
-        if len(pts) < 3:
-            return t_peak
-        tt = np.array([p[0] for p in pts]) - t_peak
+        pts = [(ts, vs) for ts, vs in samples if ta <= ts <= tb and abs(vs - level) <= half]
+        if len(pts) < 2:
+            return None
+        tt = np.array([p[0] for p in pts]) - ta
         vv = np.array([p[1] for p in pts])
-        c2, c1, _ = np.polyfit(tt, vv, 2)
-        if c2 == 0.0:
-            return t_peak
-        tv = -c1 / (2.0 * c2)
-        if not float(tt.min()) <= tv <= float(tt.max()):
-            return t_peak
-        return t_peak + float(tv)
+        slope, icept = np.polyfit(tt, vv, 1)
+        if slope == 0.0 or (slope > 0) != rising:
+            return None
+        tm = ta + (level - icept) / slope
+        return tm if ta <= tm <= tb else None
 
 
 __all__ = ["Estimate", "HalfCycle", "HalfCycleConfig"]

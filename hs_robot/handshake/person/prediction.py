@@ -14,8 +14,10 @@ are *now*::
 
 with ``phi``, ``omega``, ``A`` the oscillator's phase (at the command's time stamp),
 smoothed frequency and amplitude; ``h`` the latency: the command's age (now minus its time
-stamp, the capture time) plus the operator arm's measured lag behind its targets
-(:class:`~hs_robot.sync.lag.LagEstimator`), at most ``max_horizon_s``; ``bound`` at most
+stamp, the capture time) plus the operator arm's lag behind its targets at the shake's
+frequency (:class:`~hs_robot.sync.lag.HarmonicLag`, from :meth:`PredictingSource.observe`;
+until it has a figure the delay :class:`~hs_robot.sync.lag.LagEstimator` measures), at most
+``max_horizon_s``; ``bound`` at most
 ``max_offset_fraction`` of ``A`` and ``max_offset_m``; ``w`` the blend weight in [0, 1]; and
 ``q`` the confidence in the oscillator (:attr:`PredictingSource.confidence`), rising by at
 most ``confidence_rate`` per second. The confidence shortens the horizon rather than scaling
@@ -37,6 +39,16 @@ half-way when ``omega h`` nears pi — at 5 Hz and 90 ms the arm all but stopped
 partner took the shake for over.) While the arm does not follow the input (stale input, an
 open clutch, a lost operator) the horizon is 0 at once: the arm holds, and the next engage
 latches the mapping anew, so no offset ever jumps in.
+
+The offset is the learnt shake's change, added to the input as it is, so an error in the
+learnt amplitude comes through multiplied by ``|exp(i omega h) - 1| = 2 sin(omega h / 2)``,
+about 2 at 5 Hz over 100 ms: the oscillator learns the amplitude within a sixth of a cycle
+(``amplitude_rate`` 6; learnt over half a cycle it lagged the person's fade, and the command
+swung wider than the person while they slowed down and kept shaking after they had stopped).
+Started from rest far from the person's frequency, it would take one or two cycles to learn
+it, slipping meanwhile; the person's first steady half cycle (:mod:`hs_robot.sync.halfcycle`)
+seeds it when it is more than 20 % off (:meth:`PredictingSource._acquire`). See docs/hil.md
+for what each contributes.
 
 Only hand-pose commands are predicted (a pose stream, the synthetic person); a leader arm's
 joint commands pass unchanged.
@@ -92,8 +104,10 @@ class PredictionConfig:
         min_amplitude_m: ... and the shake's amplitude is at least this [m], in [0, 0.05].
         confidence_rate: the confidence rises by at most this per second, in (0, 100] (it
             falls as the oscillator's error grows: continuously).
+        follower_lag: how the operator arm's lag at the shake is measured.
         oscillator: the oscillator that learns the person's vertical input (its frequency
-            smoothed over half a cycle: the prediction needs it early in a short shake).
+            smoothed over half a cycle: the prediction needs it early in a short shake; its
+            amplitude within a sixth of one: the module docstring).
     """
 
     enabled: bool = True
@@ -140,7 +154,9 @@ class PredictingSource(WrappedSource):
     See the module docstring. The operator's arm (:class:`~.operator.OperatorArm`) tells it,
     before each poll, whether the hands are in contact (the oscillator learns from contact on,
     as the partner's), whether the prediction is wanted (both shake), whether the arm follows
-    the input, and the arm's own lag behind its targets.
+    the input, and the arm's lag behind its targets by cross-correlation; after each frame it
+    shows it the arm's vertical target and measured hand (:meth:`observe`: the lag at the
+    shake).
 
     Args:
         inner: the operator source (hand poses; joint commands pass unchanged).
@@ -203,11 +219,12 @@ class PredictingSource(WrappedSource):
     def observe(self, target_m: float, measured_m: float) -> None:
         """The arm's vertical target this frame and its measured hand at the frame's start.
 
-        World vertical [m]. From the first contact on they give the arm's lag at the shake
-        (:class:`~hs_robot.sync.lag.HarmonicLag`, demodulated with the oscillator's phase now).
+        World vertical [m]. While the prediction is wanted (the hands hold each other and
+        shake) they give the arm's lag at the shake (:class:`~hs_robot.sync.lag.HarmonicLag`,
+        demodulated with the oscillator's phase now).
         """
         osc = self.oscillator
-        if not osc.started or self._t_last is None or self._now_last is None:
+        if not (self._wanted and osc.started) or self._t_last is None or self._now_last is None:
             return
         phase = osc.state.phase_at(self._now_last - self._t_last)
         self.harmonic_lag.add(target_m, measured_m, phase)
