@@ -131,12 +131,22 @@ class HandTarget:
 
     def __post_init__(self) -> None:
         """Check and normalise the vectors; ValueError if one is not finite or zero."""
-        object.__setattr__(self, "position", _checked(self.position, "target position", False))
-        if self.normal is not None:
-            object.__setattr__(self, "normal", _checked(self.normal, "target palm normal", True))
-        if self.finger is not None:
-            object.__setattr__(self, "finger",
-                               _checked(self.finger, "target finger direction", True))
+        # A vector that passes as it is (the usual case: from_floats, shared directions) is
+        # left in place: a frozen field is set only when checking replaced it.
+        pos = self.position
+        v = _checked(pos, "target position", False)
+        if v is not pos:
+            object.__setattr__(self, "position", v)
+        nrm = self.normal
+        if nrm is not None:
+            v = _checked(nrm, "target palm normal", True)
+            if v is not nrm:
+                object.__setattr__(self, "normal", v)
+        fng = self.finger
+        if fng is not None:
+            v = _checked(fng, "target finger direction", True)
+            if v is not fng:
+                object.__setattr__(self, "finger", v)
 
     @classmethod
     def from_floats(cls, position: Sequence[float], normal: Sequence[float] | None = None,

@@ -18,6 +18,7 @@ Every controller step has the same frame around its own solver:
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -32,6 +33,19 @@ from hs_robot.controllers.reach import beyond_reach, stalled
 from hs_robot.safety import feasible_box, limit_command
 
 FloatArray = npt.NDArray[np.float64]
+
+_F64 = np.dtype(np.float64)
+
+
+def _frozen_vector(q: list[float]) -> FloatArray:
+    """A read-only float64 array of ``q``, as a view of immutable bytes.
+
+    The same values as ``np.array(q)`` with its write flag cleared, for less (every step's
+    result is one).
+    """
+    out: FloatArray = np.frombuffer(struct.pack(f"={len(q)}d", *q))
+    return out
+
 
 #: A solver whose joints all moved less than this fraction of their per-frame speed limit has come
 #: to rest; only then is a remaining error judged (a moving arm is still getting closer).
@@ -87,11 +101,14 @@ def begin(arm: ArmModel, q: Sequence[float] | FloatArray, target: HandTarget | n
     else:
         px, py, pz = target_position(target)
         normal = finger = None
-    q_in = np.asarray(q, dtype=np.float64)
+    # The HAL's float64 arrays as they are (asarray would return them unchanged, at a cost).
+    q_in = q if type(q) is np.ndarray and q.dtype is _F64 else np.asarray(q, dtype=np.float64)
     if q_in.shape != (arm.n,):
         raise ValueError(f"joint angles must have shape ({arm.n},), got {q_in.shape}")
     ql: list[float] = q_in.tolist()
-    if not all(map(math.isfinite, ql)):
+    # A finite sum means every angle is finite (an inf or NaN makes it inf or NaN); only a sum
+    # that is not (a non-finite angle, or an overflow) needs the joint-by-joint test.
+    if not math.isfinite(sum(ql)) and not all(map(math.isfinite, ql)):
         raise ValueError(f"joint angles must be finite, got {ql}")
     try:
         dt = float(dt)
@@ -156,8 +173,7 @@ def finish(arm: ArmModel, frame: Frame, q: Sequence[float], iterations: int,
             qo = limit_command(qo, frame.q_in, arm.limits, arm.max_speed, frame.dt).q.tolist()
             chain = hand = None  # forward kinematics at the clamped angles
             break
-    out = np.array(qo)
-    out.setflags(write=False)
+    out = _frozen_vector(qo)
     if chain is not None:
         hand = chain.hand
     elif hand is None:

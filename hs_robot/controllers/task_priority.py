@@ -137,8 +137,16 @@ class TaskPrioritySolver(IterativeController):
             already done, which joints are left free for the secondary step: those the loop did
             not fix on a bound).
         """
-        free = [True] * len(q)
-        q1 = clamped_step(cols, free, q, lo, hi, e, self._primary_solve)
+        n = len(q)
+        free = [True] * n
+        # The common case first: the unconstrained step stays in the box, where the clamping
+        # loop would stop after this very solve (the same floats, without its bookkeeping).
+        q1 = [x + d for x, d in zip(q, self._primary_solve(cols, free, e))]
+        for y, a, b in zip(q1, lo, hi):
+            if not a <= y <= b:  # False for NaN too: the loop decides
+                free = [True] * n
+                q1 = clamped_step(cols, free, q, lo, hi, e, self._primary_solve)
+                break
         return q1, [a - b for a, b in zip(q1, q)], free
 
     @abc.abstractmethod
@@ -387,19 +395,11 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
         The step [rad], or None where the SVD path is needed: J1 near singular (smallest
         eigenvalue of A at most ``sigma2``; the normal equations square J1's condition number).
     """
+    if damping2 is None:
+        return _transpose_null_step(cols, axes, dirs, errs, free, q, lo, hi, sigma2, gram)
     n = len(q)
     one = len(dirs) == 1
-    rows_u: list[tuple[Vec3, float]] = []
-    if damping2 is None:
-        # J2^T e = axis_i . m with m = sum_k d_k x e_k (the tangent rows give the same vector),
-        # and the step is Buss's along g = N J2^T e: one projection, no rows.
-        mx = my = mz = 0.0
-        for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
-            mx += dy * ez - dz * ey
-            my += dz * ex - dx * ez
-            mz += dx * ey - dy * ex
-    else:
-        rows_u = tangent_rows(dirs, errs)
+    rows_u = tangent_rows(dirs, errs)
     active = list(free)
     step = [0.0] * n
     scale = 1.0
@@ -411,22 +411,7 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
         if active.count(True) <= 3:
             return [0.0] * n
         a00, a01, a02, a11, a12, a22 = inverse3_sym(a)
-        if damping2 is None:
-            g = _null_projected((mx, my, mz), axes, cols, active,
-                                (a00, a01, a02, a11, a12, a22))
-            vx = vy = vz = 0.0  # w = sum g_i axis_i: the direction task moves by w x d_k
-            for gi, (wx, wy, wz) in zip(g, axes):
-                vx += gi * wx
-                vy += gi * wy
-                vz += gi * wz
-            vv = ev = 0.0
-            for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
-                px, py, pz = vy * dz - vz * dy, vz * dx - vx * dz, vx * dy - vy * dx
-                vv += px * px + py * py + pz * pz
-                ev += ex * px + ey * py + ez * pz
-            alpha = ev / vv if vv > 1e-300 else 0.0
-            step = [alpha * gi for gi in g]
-        elif one:
+        if one:
             # One direction: its two tangent rows r, s projected by N = I - J1^T A^-1 J1, the
             # 2x2 damped system on N's Gram (|N r|^2 = r.r - B.A^-1 B with B = J1 r), the step
             # N (y0 r + y1 s).
@@ -471,27 +456,99 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
             basis = null_basis(cols, active, a_inv)
             step = (_projected_rows_step(rows_u, axes, cols, active, a_inv, damping2)
                     if basis is None else _basis_step(rows_u, axes, basis, damping2))
-        # Joints on a bound the step pushes outward are dropped (and the step computed again);
-        # otherwise the largest scale in [0, 1] keeping the whole step in the box, in one pass.
-        blocked = False
-        scale = 1.0
-        for i, (d, x, lb, ub) in enumerate(zip(step, q, lo, hi)):
-            if d > 0.0:
-                if x >= ub:
-                    if active[i]:
-                        active[i] = False
-                        blocked = True
-                    scale = 0.0
-                elif x + d > ub:
-                    scale = min(scale, (ub - x) / d)
-            elif d < 0.0:
-                if x <= lb:
-                    if active[i]:
-                        active[i] = False
-                        blocked = True
-                    scale = 0.0
-                elif x + d < lb:
-                    scale = min(scale, (x - lb) / -d)
+        scale, blocked = _fit_or_block(step, q, lo, hi, active)
+        if not blocked:
+            break
+    return step if scale == 1.0 else [scale * d for d in step]
+
+
+def _fit_or_block(step: Sequence[float], q: Sequence[float], lo: Sequence[float],
+                  hi: Sequence[float], active: list[bool]) -> tuple[float, bool]:
+    """The null-space step's fit into the box: (scale, whether a joint was blocked).
+
+    Joints on a bound the step pushes outward are dropped from ``active`` (the caller computes
+    the step again without them); otherwise the scale is the largest in [0, 1] keeping the whole
+    step in the box, found in one pass (as :func:`fit_scale`).
+    """
+    blocked = False
+    scale = 1.0
+    for i, (d, x, lb, ub) in enumerate(zip(step, q, lo, hi)):
+        if d > 0.0:
+            if x >= ub:
+                if active[i]:
+                    active[i] = False
+                    blocked = True
+                scale = 0.0
+            elif x + d > ub:
+                scale = min(scale, (ub - x) / d)
+        elif d < 0.0:
+            if x <= lb:
+                if active[i]:
+                    active[i] = False
+                    blocked = True
+                scale = 0.0
+            elif x + d < lb:
+                scale = min(scale, (x - lb) / -d)
+    return scale, blocked
+
+
+def _transpose_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[Vec3],
+                         errs: Sequence[Vec3], free: Sequence[bool], q: Sequence[float],
+                         lo: Sequence[float], hi: Sequence[float], sigma2: float,
+                         gram: Sym3 | None) -> list[float] | None:
+    """:func:`float_null_step` for JT (no damping): Buss's transpose step in the null space.
+
+    J2^T e = axis_i . m with m = sum_k d_k x e_k (the tangent rows give the same vector), and
+    the step is Buss's along g = N J2^T e: one projection, no rows. The arithmetic of
+    :func:`float_null_step`'s general loop with its helpers (:func:`inverse3_sym`,
+    :func:`_null_projected`) written out, in the same order: it runs on every oriented JT
+    iteration, where the calls cost as much as the sums.
+    """
+    n = len(q)
+    mx = my = mz = 0.0
+    for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
+        mx += dy * ez - dz * ey
+        my += dz * ex - dx * ez
+        mz += dx * ey - dy * ex
+    active = list(free)
+    step = [0.0] * n
+    scale = 1.0
+    for _ in range(n):
+        a = gram if gram is not None else gram3(cols, active)
+        gram = None  # it was A over ``free``; a joint blocked below changes the set
+        if not full_rank3(a, sigma2):
+            return None
+        if active.count(True) <= 3:
+            return [0.0] * n
+        a00, a01, a02, a11, a12, a22 = inverse3_sym(a)
+        # g = N r for r_i = axis_i . m over the active joints (:func:`_null_projected`).
+        r: list[float] = []
+        b0 = b1 = b2 = 0.0
+        for (wx, wy, wz), (jx, jy, jz), on in zip(axes, cols, active):
+            x = wx * mx + wy * my + wz * mz if on else 0.0
+            r.append(x)
+            b0 += jx * x
+            b1 += jy * x
+            b2 += jz * x
+        z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 J1 r
+        z1 = a01 * b0 + a11 * b1 + a12 * b2
+        z2 = a02 * b0 + a12 * b1 + a22 * b2
+        g: list[float] = []
+        vx = vy = vz = 0.0  # w = sum g_i axis_i: the direction task moves by w x d_k
+        for x, (jx, jy, jz), (wx, wy, wz), on in zip(r, cols, axes, active):
+            gi = (x - (jx * z0 + jy * z1 + jz * z2)) if on else 0.0
+            g.append(gi)
+            vx += gi * wx
+            vy += gi * wy
+            vz += gi * wz
+        vv = ev = 0.0
+        for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
+            px, py, pz = vy * dz - vz * dy, vz * dx - vx * dz, vx * dy - vy * dx
+            vv += px * px + py * py + pz * pz
+            ev += ex * px + ey * py + ez * pz
+        alpha = ev / vv if vv > 1e-300 else 0.0
+        step = [alpha * gi for gi in g]
+        scale, blocked = _fit_or_block(step, q, lo, hi, active)
         if not blocked:
             break
     return step if scale == 1.0 else [scale * d for d in step]

@@ -86,9 +86,12 @@ class ShakePath(MotionPath):
 
     def sample_xyz(self, t: float) -> tuple[float, float, float]:
         """:meth:`sample` as a float triple."""
+        return self.at_level(self.level(t))
+
+    def at_level(self, level: float) -> tuple[float, float, float]:
+        """The position [m] at ``level`` (as :meth:`level` gives it): contact + level x shake."""
         # The same element-wise arithmetic as sample(), in floats.
         (cx, cy, cz), (sx, sy, sz) = self._contact_shake
-        level = self.level(t)
         return cx + level * sx, cy + level * sy, cz + level * sz
 
 
@@ -168,6 +171,13 @@ class PartialAnimation:
             return x + ox, y + oy, z + oz
         return x, y, z
 
+    def _offset_by(self, x: float, y: float, z: float) -> tuple[float, float, float]:
+        """A path position [m] with this animation's offset added."""
+        if self._offset_xyz is not None:
+            ox, oy, oz = self._offset_xyz
+            return x + ox, y + oy, z + oz
+        return x, y, z
+
     def position(self, t: float) -> FloatArray:
         """(3,) the target position at ``t`` [m] (``target(t).position``)."""
         return np.array(self._position_xyz(t))
@@ -223,10 +233,11 @@ class PitchedShake(PartialAnimation):
 
     def target(self, t: float) -> HandTarget:
         """The hand target at ``t``, the finger pitched for the path's level."""
-        level = self._shake_path.level(t)
+        path = self._shake_path
+        level = path.level(t)
         pitch = self._mid + (self._a + self._b * level) * level
         c, s = math.cos(pitch), math.sin(pitch)
-        pos = self._position_xyz(t)
+        pos = self._offset_by(*path.at_level(level))  # the level once: it costs a cosine
         fx, fy, fz = self._f3
         normal = self._n3
         if self._base is not None:
