@@ -167,3 +167,65 @@ def test_plan_batch_start_angles_are_used() -> None:
     assert not isinstance(again, InteractionError)
     np.testing.assert_allclose(again.q_contact["left"], plan.q_contact["left"], atol=1e-6)
     assert plan_batch([]) == []
+
+
+def _random_reach_problems(arm: ArmModel, b: int, seed: int) -> tuple[np.ndarray, ...]:
+    """Targets near random poses (directions perturbed) and random start angles."""
+    rng = np.random.default_rng(seed)
+    pose = arm.fk_batch(random_q(arm, b, seed))
+    hand = arm.description.hand
+    dirs = []
+    for axis in (hand.palm_normal, hand.finger_axis):
+        d = pose.rotation @ np.array(axis) + rng.normal(0.0, 0.1, (b, 3))
+        dirs.append(d / np.linalg.norm(d, axis=1)[:, None])
+    pos = pose.hand + rng.normal(0.0, 0.02, (b, 3))
+    return pos, dirs[0], dirs[1], random_q(arm, b, seed + 1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_float_rows_give_the_numpy_path_floats(monkeypatch: pytest.MonkeyPatch, seed: int) -> None:
+    """Small batches solved row by row in plain floats equal the numpy path bit for bit, with
+    both palm directions, one, or none; the problems press joints on their limits, damp near
+    singularities and hand rows to numpy where the projector needs it."""
+    import hs_robot.arm.batch_ik as batch_ik
+    from hs_robot.handshake.model import _planning_model
+
+    arm = _planning_model(ArmDescription.default(), 0.05)  # what the planner solves on
+    assert batch_ik.float_path_exact(arm)
+    cfg = BatchIKConfig(iterations=60, direction_tolerance=0.005)
+    for trial in range(12):
+        pos, normal, finger, q0 = _random_reach_problems(arm, 6, 100 * seed + trial)
+        for args in ((pos, normal, finger), (pos, normal, None), (pos, None, None)):
+            monkeypatch.setattr(batch_ik, "FLOAT_ROWS", 0)
+            ref = solve_reach_batch(arm, *args, q0, config=cfg)
+            monkeypatch.setattr(batch_ik, "FLOAT_ROWS", 8)
+            rows = solve_reach_batch(arm, *args, q0, config=cfg)
+            for a, b in zip(ref, rows):
+                assert np.array_equal(a, b)
+
+
+def test_small_fk_batch_through_the_chain_gives_the_numpy_floats(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """fk_batch of a few rows (the generated chain) equals its numpy loop bit for bit."""
+    import hs_robot.arm.model as arm_model
+
+    arm = ArmModel(ArmDescription.default().with_mounting((0.3, -0.2, 0.05), 0.7)
+                   .with_scale(1.3))
+    assert arm.coordinate_chain and not tilted_arm().coordinate_chain
+    q = random_q(arm, 5, 9)
+    small = arm.fk_batch(q)
+    monkeypatch.setattr(arm_model, "SMALL_BATCH", 0)
+    for a, b in zip(small, arm.fk_batch(q)):
+        assert a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_arms_off_the_coordinate_axes_take_the_numpy_path() -> None:
+    """An arm with a tilted wrist axis is not solved in floats (its chain computes other
+    floats than fk_batch), and its small batches still reach their targets."""
+    import hs_robot.arm.batch_ik as batch_ik
+
+    arm = tilted_arm()
+    assert not batch_ik.float_path_exact(arm)
+    q_true = random_q(arm, 4, 21)
+    res = solve_reach_batch(arm, arm.fk_batch(q_true).hand, q0=q_true + 0.05)
+    assert np.all(res.error_m <= 1e-4)

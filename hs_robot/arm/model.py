@@ -7,6 +7,7 @@ methods wrap it in numpy arrays.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
@@ -110,6 +111,25 @@ def _apply(r: Mat3, v: Vec3) -> Vec3:
     )
 
 
+#: fk_batch of at most this many rows runs through the generated chain (see fk_batch).
+SMALL_BATCH = 8
+
+
+@functools.cache
+def trig_agrees() -> bool:
+    """True if numpy's float64 cos and sin give math's floats (here: the same libm).
+
+    :meth:`ArmModel.fk_batch` takes numpy's, the generated :attr:`ArmModel.chain` math's; only
+    where they agree do the two compute the same floats for a
+    :attr:`ArmModel.coordinate_chain` arm. Checked once, on 4097 angles over [-7, 7] rad.
+    """
+    x = np.linspace(-7.0, 7.0, 4097)
+    xs = x.tolist()
+    same: bool = (np.cos(x).tolist() == [math.cos(v) for v in xs]
+                  and np.sin(x).tolist() == [math.sin(v) for v in xs])
+    return same
+
+
 def _axis_kind(axis: Vec3) -> tuple[int, float]:
     """(1, 2 or 3, sign) if ``axis`` is +-x, +-y or +-z exactly, else (0, 1.0)."""
     for i in range(3):
@@ -210,6 +230,15 @@ class ArmModel:
         """Unit vector the arm faces at zero pan (world, horizontal)."""
         return np.array([math.cos(self.yaw), math.sin(self.yaw), 0.0])
 
+    @property
+    def coordinate_chain(self) -> bool:
+        """True if every joint turns about a coordinate axis and every link lies along one.
+
+        :attr:`chain` and :meth:`fk_batch` then compute the same floats (the same operations
+        in the same order), so a row of a batch may be solved with either.
+        """
+        return all(kind != 0 and okind != 0 for _, _, kind, _, okind in self._chain_spec)
+
     # --- hot path -------------------------------------------------------------------------
     def _build_chain(self) -> None:
         """Generate this arm's :attr:`chain` (:mod:`hs_robot.arm.unrolled`)."""
@@ -275,6 +304,13 @@ class ArmModel:
         if qa.ndim != 2 or qa.shape[1] != self.n:
             raise ValueError(f"fk_batch: q must have shape (B, {self.n}), got {qa.shape}")
         b = qa.shape[0]
+        if b <= SMALL_BATCH and self.coordinate_chain and trig_agrees():
+            # A few rows cost less through the generated chain, which computes these floats.
+            chains = [self.chain(row) for row in qa.tolist()]
+            rot = np.array([c.rotation for c in chains]).reshape(b, 3, 3)
+            return BatchPose(np.array([c.positions for c in chains]).reshape(b, self.n, 3),
+                             np.array([c.axes for c in chains]).reshape(b, self.n, 3), rot,
+                             np.array([c.hand for c in chains]).reshape(b, 3))
         base = np.array(self._base_rot).reshape(3, 3)
         cols = [np.tile(base[:, j], (b, 1)) for j in range(3)]  # R's columns, (B, 3) each
         p = np.tile(np.array(self._base_pos, dtype=np.float64), (b, 1))
