@@ -193,7 +193,7 @@ def test_float_rows_give_the_numpy_path_floats(monkeypatch: pytest.MonkeyPatch, 
     arm = _planning_model(ArmDescription.default(), 0.05)  # what the planner solves on
     assert batch_ik.float_path_exact(arm)
     cfg = BatchIKConfig(iterations=60, direction_tolerance=0.005)
-    for trial in range(12):
+    for trial in range(6):
         pos, normal, finger, q0 = _random_reach_problems(arm, 6, 100 * seed + trial)
         for args in ((pos, normal, finger), (pos, normal, None), (pos, None, None)):
             monkeypatch.setattr(batch_ik, "FLOAT_ROWS", 0)

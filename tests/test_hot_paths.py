@@ -296,3 +296,62 @@ def test_fit_scale_is_the_largest_step_inside_the_box() -> None:
     assert fit_scale(q, [2.0, 0.05, 0.1], lo, hi) == pytest.approx(0.5)
     assert fit_scale(q, [0.1, 0.4, 0.0], lo, hi) == pytest.approx(0.25)
     assert fit_scale(q, [0.1, 0.0, -0.1], lo, hi) == 0.0  # a joint on its bound, pushed out
+
+
+# --- the written-out JT iteration ---------------------------------------------------------------
+def _jt_iteration_cases(arm: ArmModel, count: int, seed: int) -> list[tuple[list[float], ...]]:
+    """Iterates, boxes and oriented targets near them; some boxes pinch the position step."""
+    rng = np.random.default_rng(seed)
+    lo, hi = arm.limits[:, 0], arm.limits[:, 1]
+    cases = []
+    for k in range(count):
+        q = rng.uniform(lo + 0.2, hi - 0.2)
+        c = arm.chain(q)
+        n, f = arm.hand_rotation_axes(c.rotation)
+        target = np.array(c.hand) + rng.normal(0.0, 0.01, 3)
+        normal = np.array(n) + rng.normal(0.0, 0.05, 3)
+        finger = np.array(f) + rng.normal(0.0, 0.05, 3)
+        step = 0.002 if k % 3 == 0 else 0.5  # a tight box makes the clamping loop decide
+        cases.append((q.tolist(), np.maximum(q - step, lo).tolist(),
+                      np.minimum(q + step, hi).tolist(), target, normal, finger))
+    return cases
+
+
+def test_jt_written_out_iteration_matches_the_general_one(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """JT's written-out oriented iteration (columns, Gram, conjugate steps, residual, null-space
+    step in one pass) returns exactly the floats of the general task-priority iteration, for
+    palm and finger, palm only, and boxes that pinch the position step (where it hands over
+    to the general iteration)."""
+    from hs_robot.controllers.frame import begin
+    from hs_robot.controllers.jacobian_transpose import JacobianTransposeController
+    from hs_robot.controllers.task_priority import (
+        TaskPrioritySolver,
+        direction_errors,
+        wanted_directions,
+    )
+
+    reference = TaskPrioritySolver._oriented_step
+    handed_over = []
+
+    def counted(self: TaskPrioritySolver, *args: object) -> list[float]:
+        handed_over.append(1)
+        return reference(self, *args)  # type: ignore[arg-type]
+
+    ctl = JacobianTransposeController(ARM)
+    cases = _jt_iteration_cases(ARM, 300, 4)
+    for q, lo, hi, target, normal, finger in cases:
+        for fng in (finger, None):
+            frame = begin(ARM, np.array(q), HandTarget(target, normal, fng), 1.0 / 60, None)
+            c = ARM.chain(q)
+            dirs, errs, norm = direction_errors(c.rotation, wanted_directions(ARM, frame))
+            e = (frame.position[0] - c.hand[0], frame.position[1] - c.hand[1],
+                 frame.position[2] - c.hand[2])
+            args = (c, list(q), lo, hi, e, dirs, errs, min(1.0, 0.5 / norm), 1e-14)
+            ref = reference(ctl, *args)
+            monkeypatch.setattr(TaskPrioritySolver, "_oriented_step", counted)
+            fast = ctl._oriented_step(*args)
+            monkeypatch.setattr(TaskPrioritySolver, "_oriented_step", reference)
+            assert fast == ref
+    assert 0 < len(handed_over) < len(cases)  # both the written-out and the general case ran
+    assert len(handed_over) > len(cases) // 3

@@ -188,19 +188,30 @@ class TaskPrioritySolver(IterativeController):
             if pos_norm > max_err:
                 k = max_err / pos_norm
                 ex, ey, ez = ex * k, ey * k, ez * k
-            cols = position_columns(c)
-            q1, done, free = self._primary_step(cols, q, lo, hi, (ex, ey, ez))
             scale = cfg.orientation_clamp / dir_norm if dir_norm > cfg.orientation_clamp else 1.0
-            errs = residual_direction_errors(done, c.axes, dirs, dir_errs, scale)
-            left_sq = 0.0
-            for ax, ay, az in errs:
-                left_sq += ax * ax + ay * ay + az * az
-            if left_sq > skip_sq:
-                step = self._secondary_step(cols, c.axes, dirs, errs, free, q1, lo, hi)
-                q = clip_step(q1, step, lo, hi)
-            else:
-                q = q1
+            q = self._oriented_step(c, q, lo, hi, (ex, ey, ez), dirs, dir_errs, scale, skip_sq)
             its += 1
+
+    def _oriented_step(self, c: Chain, q: list[float], lo: list[float], hi: list[float],
+                       e: Vec3, dirs: list[Vec3], dir_errs: list[Vec3], scale: float,
+                       skip_sq: float) -> list[float]:
+        """One iteration of :meth:`_solve_oriented` from its forward kinematics ``c`` at ``q``.
+
+        The position step toward the (clamped) error ``e`` [m], then, unless what it leaves of
+        the direction errors (``dir_errs`` of the current directions ``dirs``, scaled by
+        ``scale``) is below ``skip_sq``, the direction step in its null space. Returns the new
+        iterate, inside the box [lo, hi].
+        """
+        cols = position_columns(c)
+        q1, done, free = self._primary_step(cols, q, lo, hi, e)
+        errs = residual_direction_errors(done, c.axes, dirs, dir_errs, scale)
+        left_sq = 0.0
+        for ax, ay, az in errs:
+            left_sq += ax * ax + ay * ay + az * az
+        if left_sq > skip_sq:
+            step = self._secondary_step(cols, c.axes, dirs, errs, free, q1, lo, hi)
+            return clip_step(q1, step, lo, hi)
+        return q1
 
 
 # --- the two tasks' quantities -------------------------------------------------------------------
