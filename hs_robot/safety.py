@@ -163,9 +163,10 @@ def limit_command(
             inside = lo if v < lo else hi if v > hi else v
             pos.append(abs(inside - v) > tol)
             spd.append(abs(limited - inside) > tol)
-        flags = np.array((pos, spd), dtype=bool)
-        flags.setflags(write=False)
-        pos_flags, spd_flags = flags[0], flags[1]
+        # Read-only bool arrays as views of immutable bytes (cheaper than np.array and a
+        # cleared write flag; the gripper's speed clamp makes this path common).
+        pos_flags = np.frombuffer(bytes(pos), dtype=np.bool_)
+        spd_flags = np.frombuffer(bytes(spd), dtype=np.bool_)
     # The elements of out are Python floats, so np.array makes float64 without being told;
     return LimitedCommand(np.array(out), pos_flags, spd_flags)
 
@@ -175,7 +176,7 @@ def _pairs(limits: npt.ArrayLike) -> list[list[float]] | None:
     a = limits if type(limits) is np.ndarray else np.asarray(limits, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 2:
         return None
-    out: list[list[float]] = a.astype(np.float64, copy=False).tolist()
+    out: list[list[float]] = (a if a.dtype is _F64 else a.astype(np.float64)).tolist()
     return out
 
 

@@ -108,6 +108,15 @@ def test_generated_chain_is_the_joint_loop_float_for_float(which: str) -> None:
 
 
 @pytest.mark.parametrize("which", list(ARMS))
+def test_generated_hand_is_the_chains_hand(which: str) -> None:
+    """hand_at (the chain without the joints' frames) gives the chain's hand float for float."""
+    arm = ARMS[which]
+    for q in _random_q(arm, 12, 200):
+        assert arm.hand_at(q.tolist()) == arm.chain(q.tolist()).hand
+        assert arm.hand_at(q) == arm.chain(q).hand
+
+
+@pytest.mark.parametrize("which", list(ARMS))
 def test_generated_chain_agrees_with_fk_batch(which: str) -> None:
     """The generated chain and the vectorised fk_batch agree within 1e-12 on 100 poses."""
     arm = ARMS[which]
@@ -151,6 +160,7 @@ def test_pickled_arm_gets_its_chain_back() -> None:
     back = pickle.loads(pickle.dumps(arm))
     q = [0.1, -0.2, 0.3, -0.4, 0.5]
     assert back.chain(q) == arm.chain(q)
+    assert back.hand_at(q) == arm.hand_at(q)
 
 
 def test_wrong_number_of_angles_is_refused() -> None:

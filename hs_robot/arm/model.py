@@ -159,9 +159,11 @@ class ArmModel:
             the joint loop unrolled, each joint's offset and axis as constants, a joint about a
             coordinate axis updating only the two rotation columns it mixes). Same floats as
             the loop over the joints it replaces.
+        hand_at: ``chain(q).hand`` alone, generated the same way without the joints' frames.
     """
 
     chain: Callable[[Sequence[float] | FloatArray], Chain]
+    hand_at: Callable[[Sequence[float] | FloatArray], Vec3]
 
     def __init__(self, description: ArmDescription) -> None:
         self.description = description
@@ -241,15 +243,18 @@ class ArmModel:
 
     # --- hot path -------------------------------------------------------------------------
     def _build_chain(self) -> None:
-        """Generate this arm's :attr:`chain` (:mod:`hs_robot.arm.unrolled`)."""
-        self.chain = unrolled_chain(
-            self._base_rot, self._base_pos, self._chain_spec, self._anchor,
-            {"_Chain": Chain, "_mul": _mul, "_rot": _rot, "_ndarray": np.ndarray})
+        """Generate this arm's :attr:`chain` and :attr:`hand_at` (:mod:`hs_robot.arm.unrolled`)."""
+        helpers = {"_Chain": Chain, "_mul": _mul, "_rot": _rot, "_ndarray": np.ndarray}
+        self.chain = unrolled_chain(self._base_rot, self._base_pos, self._chain_spec,
+                                    self._anchor, helpers)
+        self.hand_at = unrolled_chain(self._base_rot, self._base_pos, self._chain_spec,
+                                      self._anchor, helpers, hand_only=True)
 
     def __getstate__(self) -> dict[str, Any]:
-        """Pickled without the generated :attr:`chain` (a function made at run time)."""
+        """Pickled without the generated :attr:`chain` and :attr:`hand_at` (made at run time)."""
         state = dict(self.__dict__)
         state.pop("chain", None)
+        state.pop("hand_at", None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:

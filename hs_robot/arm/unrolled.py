@@ -30,12 +30,15 @@ def _signed(sg: float, name: str) -> str:
     return name if sg == 1.0 else f"-{name}"
 
 
-def chain_source(structure: Sequence[tuple[int, float, int]]) -> tuple[str, int]:
+def chain_source(structure: Sequence[tuple[int, float, int]], hand_only: bool = False
+                 ) -> tuple[str, int]:
     """Python source of a factory ``make(k)`` returning ``chain(q)`` for one arm structure.
 
     ``structure`` is (axis kind, axis sign, offset kind) per joint. The arm's constants (base
     rotation and position, the offsets, general axes and the grip anchor) are the factory's
     tuple ``k``, unpacked into closure variables, so the code depends on the structure only.
+    With ``hand_only`` the function returns the hand position alone (the same floats: the
+    joints' positions and axes are only left out of the result).
 
     Returns:
         (the source, how many constants ``k`` holds).
@@ -70,19 +73,22 @@ def chain_source(structure: Sequence[tuple[int, float, int]]) -> tuple[str, int]
             add(f"        px += r0 * {a} + r1 * {b} + r2 * {c}")
             add(f"        py += r3 * {a} + r4 * {b} + r5 * {c}")
             add(f"        pz += r6 * {a} + r7 * {b} + r8 * {c}")
-        add(f"        p{i} = (px, py, pz)")
+        if not hand_only:
+            add(f"        p{i} = (px, py, pz)")
         pos.append(f"p{i}")
         add(f"        c = _cos(q{i})")
         if kind == 0:
             x, y, z = const(f"WX{i}"), const(f"WY{i}"), const(f"WZ{i}")
-            add(f"        a{i} = (r0 * {x} + r1 * {y} + r2 * {z}, r3 * {x} + r4 * {y} + r5 * {z},"
-                f" r6 * {x} + r7 * {y} + r8 * {z})")
+            if not hand_only:
+                add(f"        a{i} = (r0 * {x} + r1 * {y} + r2 * {z},"
+                    f" r3 * {x} + r4 * {y} + r5 * {z}, r6 * {x} + r7 * {y} + r8 * {z})")
             add("        r0, r1, r2, r3, r4, r5, r6, r7, r8 = _mul("
                 f"(r0, r1, r2, r3, r4, r5, r6, r7, r8), _rot(({x}, {y}, {z}), float(q{i})))")
         else:
             # The two columns a rotation about this coordinate axis mixes (as in the loop).
             u, v, w = {1: ("r0", "r3", "r6"), 2: ("r1", "r4", "r7"), 3: ("r2", "r5", "r8")}[kind]
-            add(f"        a{i} = ({_signed(sg, u)}, {_signed(sg, v)}, {_signed(sg, w)})")
+            if not hand_only:
+                add(f"        a{i} = ({_signed(sg, u)}, {_signed(sg, v)}, {_signed(sg, w)})")
             add(f"        s = {_signed(sg, f'_sin(q{i})')}")
             add({1: "        r1, r2 = r1 * c + r2 * s, r2 * c - r1 * s\n"
                     "        r4, r5 = r4 * c + r5 * s, r5 * c - r4 * s\n"
@@ -97,8 +103,11 @@ def chain_source(structure: Sequence[tuple[int, float, int]]) -> tuple[str, int]
     ax, ay, az = const("AX"), const("AY"), const("AZ")
     add(f"        hand = (px + r0 * {ax} + r1 * {ay} + r2 * {az}, py + r3 * {ax} + r4 * {ay}"
         f" + r5 * {az}, pz + r6 * {ax} + r7 * {ay} + r8 * {az})")
-    add(f"        return _Chain([{', '.join(pos)}], [{', '.join(axes)}],"
-        " (r0, r1, r2, r3, r4, r5, r6, r7, r8), hand)")
+    if hand_only:
+        add("        return hand")
+    else:
+        add(f"        return _Chain([{', '.join(pos)}], [{', '.join(axes)}],"
+            " (r0, r1, r2, r3, r4, r5, r6, r7, r8), hand)")
     add("    return chain")
     head = ["def make(k):", f"    {', '.join(consts)} = k"]
     return "\n".join(head + body) + "\n", len(consts)
@@ -117,10 +126,10 @@ def constants(base_rot: Sequence[float], base_pos: Sequence[float],
 
 
 @functools.lru_cache(maxsize=64)
-def _factory(structure: tuple[tuple[int, float, int], ...], helpers: tuple[tuple[str, Any], ...]
-             ) -> tuple[Callable[[tuple[float, ...]], Any], int]:
+def _factory(structure: tuple[tuple[int, float, int], ...], helpers: tuple[tuple[str, Any], ...],
+             hand_only: bool = False) -> tuple[Callable[[tuple[float, ...]], Any], int]:
     """The compiled factory of one structure (few distinct ones: the joints' axis kinds)."""
-    source, count = chain_source(structure)
+    source, count = chain_source(structure, hand_only)
     namespace: dict[str, Any] = {"_cos": math.cos, "_sin": math.sin,
                                  **dict(helpers)}
     # The source is written above from the structure's small integers and signs only: no text
@@ -131,8 +140,11 @@ def _factory(structure: tuple[tuple[int, float, int], ...], helpers: tuple[tuple
 
 def unrolled_chain(base_rot: Sequence[float], base_pos: Sequence[float],
                    spec: Sequence[JointSpec], anchor: Sequence[float],
-                   helpers: Mapping[str, Any]) -> Callable[[Any], Any]:
+                   helpers: Mapping[str, Any], hand_only: bool = False) -> Callable[[Any], Any]:
     """``chain(q)`` for one arm, generated (see the module docstring).
+
+    With ``hand_only``, ``hand(q)``: the chain's hand position alone (a controller's last
+    forward kinematics of a step needs no more), the same floats for less.
 
     Args:
         base_rot: the base's rotation, row-major (9 floats).
@@ -141,12 +153,14 @@ def unrolled_chain(base_rot: Sequence[float], base_pos: Sequence[float],
         anchor: the scaled grip anchor in the last joint's frame [m].
         helpers: the names the code calls: ``_Chain`` (the result type), ``_mul`` and ``_rot``
             (a joint about a general axis), ``_ndarray`` (turned into a list first).
+        hand_only: generate ``hand(q)`` instead (see above).
 
     Returns:
-        A function of exactly n joint angles (a sequence or an array) returning a Chain.
+        A function of exactly n joint angles (a sequence or an array) returning a Chain (or,
+        with ``hand_only``, the hand position).
     """
     structure = tuple((kind, sg, okind) for _, _, kind, sg, okind in spec)
-    make, count = _factory(structure, tuple(sorted(helpers.items())))
+    make, count = _factory(structure, tuple(sorted(helpers.items())), hand_only)
     k = constants(base_rot, base_pos, spec, anchor)
     if len(k) != count:  # a mismatch of chain_source and constants: a bug, never data
         raise AssertionError(f"unrolled_chain: {len(k)} constants for {count} names")

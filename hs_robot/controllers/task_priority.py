@@ -69,10 +69,8 @@ class TaskPrioritySolver(IterativeController):
 
     def _iterate(self, frame: Frame, q: list[float]) -> Iterate:
         if frame.normal is not None or frame.finger is not None:  # frame.oriented
-            qs, chain, its = self._solve_oriented(frame, q)
-        else:
-            qs, chain, its = self._solve_position(frame, q)
-        return Iterate(qs, its, chain, None)
+            return self._solve_oriented(frame, q)
+        return self._solve_position(frame, q)
 
     def _gram(self, cols: list[Vec3], free: list[bool]) -> Sym3:
         """A = J J^T over the free columns; the secondary step of the same iteration reuses it."""
@@ -103,11 +101,11 @@ class TaskPrioritySolver(IterativeController):
         and asks again for the others.
         """
 
-    def _solve_position(self, frame: Frame, q: list[float]) -> tuple[list[float], Chain, int]:
+    def _solve_position(self, frame: Frame, q: list[float]) -> Iterate:
         """Iterations toward a position-only target, in plain floats.
 
-        Returns:
-            (q, forward kinematics at q, iterations).
+        Returns where they ended: with forward kinematics at q if they stopped on a tolerance,
+        or only the hand there once the iterations ran out (the last pass needs no more).
         """
         cfg = self.config
         chain_of = self.arm.chain
@@ -120,13 +118,16 @@ class TaskPrioritySolver(IterativeController):
         mask = self._facts.hand_mask
         solve = self._primary_solve
         its = 0
+        c = chain_of(q)
         while True:
-            c = chain_of(q)
             e, dist_sq = clamped_error(target, c.hand, max_err)
-            if dist_sq <= tol_sq or its >= cfg.iterations:
-                return q, c, its
+            if dist_sq <= tol_sq:
+                return Iterate(q, its, c)
             q = clamped_step(position_columns(c), list(mask), q, lo, hi, e, solve)
             its += 1
+            if its >= cfg.iterations:  # (config: at least one iteration)
+                return Iterate(q, its, hand=self._hand_at(q))
+            c = chain_of(q)
 
     def _primary_step(self, cols: list[Vec3], q: list[float], lo: list[float], hi: list[float],
                       e: Vec3) -> tuple[list[float], list[float], list[bool]]:
@@ -158,11 +159,12 @@ class TaskPrioritySolver(IterativeController):
         It lies in the null space of the free joints' position Jacobian.
         """
 
-    def _solve_oriented(self, frame: Frame, q: list[float]) -> tuple[list[float], Chain, int]:
+    def _solve_oriented(self, frame: Frame, q: list[float]) -> Iterate:
         """Position task with an orientation task in its null space, in plain floats.
 
-        Returns (q, forward kinematics at q, iterations): the loop ends on a fresh forward
-        kinematics pass, which :func:`~hs_robot.controllers.frame.finish` then reuses.
+        Returns where the iterations ended, with the forward kinematics at q (converged) or
+        the hand there (iterations ran out), which :func:`~hs_robot.controllers.frame.finish`
+        then reuses.
         """
         cfg = self.config
         arm = self.arm
@@ -174,23 +176,24 @@ class TaskPrioritySolver(IterativeController):
         max_err = cfg.error_clamp_reach * reach
         skip_sq = (SECONDARY_SKIP * cfg.tolerance_m / reach) ** 2
         its = 0
+        c = chain_of(q)
         while True:
-            c = chain_of(q)
-            if its >= cfg.iterations:
-                return q, c, its
             hx, hy, hz = c.hand
             ex, ey, ez = tx - hx, ty - hy, tz - hz
             pos_norm = math.sqrt(ex * ex + ey * ey + ez * ez)
             dirs, dir_errs, dir_norm = direction_errors(c.rotation, wants)
             # Converged when the direction error, as an arc at the arm's reach, is tiny too.
             if max(pos_norm, dir_norm * reach) <= cfg.tolerance_m:
-                return q, c, its
+                return Iterate(q, its, c)
             if pos_norm > max_err:
                 k = max_err / pos_norm
                 ex, ey, ez = ex * k, ey * k, ez * k
             scale = cfg.orientation_clamp / dir_norm if dir_norm > cfg.orientation_clamp else 1.0
             q = self._oriented_step(c, q, lo, hi, (ex, ey, ez), dirs, dir_errs, scale, skip_sq)
             its += 1
+            if its >= cfg.iterations:  # (config: at least one iteration)
+                return Iterate(q, its, hand=self._hand_at(q))
+            c = chain_of(q)
 
     def _oriented_step(self, c: Chain, q: list[float], lo: list[float], hi: list[float],
                        e: Vec3, dirs: list[Vec3], dir_errs: list[Vec3], scale: float,
