@@ -143,12 +143,12 @@ def test_general_arm_exercises_every_branch() -> None:
 
 
 def test_arms_of_one_structure_share_the_compiled_code() -> None:
-    """Arms differing only in size and mounting reuse one compiled factory."""
+    """Arms differing only in size and mounting reuse the compiled factories (chain, hand)."""
     ArmModel(ArmDescription.default())
     before = _factory.cache_info()
     arm = _variant(mounting=((1.5, -0.5, 0.2), 0.3), scale=2.5)
     after = _factory.cache_info()
-    assert after.misses == before.misses and after.hits == before.hits + 1
+    assert after.misses == before.misses and after.hits == before.hits + 2  # chain, hand_at
     assert arm.chain([0.0] * arm.n).hand == pytest.approx((1.5 + 2.5 * 0.35 * math.cos(0.3),
                                                            -0.5 + 2.5 * 0.35 * math.sin(0.3),
                                                            0.2 + 2.5 * 0.10))
