@@ -133,6 +133,35 @@ def limit_command(
             f"shape mismatch: command ({n},), previous ({len(ps)},), limits "
             f"{np.shape(limits)}, speeds ({len(speed)},)"
         )
+    return limit_floats(qs, ps, lims, speed, dt, tol=tol)
+
+
+def limit_floats(qs: list[float], ps: list[float], lims: Sequence[Sequence[float]],
+                 speed: Sequence[float], dt: float, *, tol: float = 1e-12) -> LimitedCommand:
+    """:func:`limit_command` of inputs already converted: its checks and its clamp.
+
+    For a caller that holds the limits and speeds as float lists (converted once from checked
+    arrays) and builds the command and the previous one as lists of Python floats, as
+    :func:`limit_command` converts them: the HAL, on every arm of every frame. The lengths,
+    ``dt`` and every value's finiteness are checked here as there.
+
+    Args:
+        qs: (n,) requested joint angles [rad], Python floats.
+        ps: (n,) the last command sent [rad], Python floats.
+        lims: n (lower, upper) joint limits [rad].
+        speed: n speed limits [rad/s].
+        dt: control period [s], > 0.
+        tol: as :func:`limit_command`'s.
+
+    Raises:
+        SafetyError: as :func:`limit_command`.
+    """
+    n = len(qs)
+    if len(ps) != n or len(speed) != n or len(lims) != n:
+        raise SafetyError(
+            f"shape mismatch: command ({n},), previous ({len(ps)},), limits "
+            f"({len(lims)}, 2), speeds ({len(speed)},)"
+        )
     if not (math.isfinite(dt) and dt > 0):
         raise SafetyError(f"control period dt must be finite and > 0 s, got {dt}")
     # Clamping into the limits and then into one step of the (limit-clipped) previous command

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -93,3 +95,27 @@ def test_limit_command_projects_onto_the_feasible_box(cmd: list[float],
     inside = limit_command(res.q, prev, LIMITS, SPEED, DT)
     assert inside.q.tolist() == res.q.tolist()
     assert not inside.any_position_clamped and not inside.any_speed_clamped
+
+
+def test_limit_floats_is_limit_command_on_converted_inputs() -> None:
+    """limit_floats (the HAL's entry, inputs already float lists) returns what limit_command
+    returns for the same values, clamped or not, and refuses what it refuses."""
+    from hs_robot.safety import limit_floats
+
+    rng = np.random.default_rng(3)
+    limits = np.array([[-1.0, 1.0], [-0.5, 2.0], [0.0, 0.3]])
+    speeds = np.array([2.0, 1.0, 0.5])
+    for _ in range(200):
+        q = rng.uniform(-1.5, 2.5, 3)
+        prev = rng.uniform(-1.2, 2.2, 3)
+        a = limit_command(q, prev, limits, speeds, 0.02)
+        b = limit_floats(q.tolist(), prev.tolist(), limits.tolist(), speeds.tolist(), 0.02)
+        assert a.q.tolist() == b.q.tolist()
+        assert a.position_clamped.tolist() == b.position_clamped.tolist()
+        assert a.speed_clamped.tolist() == b.speed_clamped.tolist()
+    with pytest.raises(SafetyError, match="non-finite"):
+        limit_floats([0.0, math.nan, 0.0], [0.0] * 3, limits.tolist(), speeds.tolist(), 0.02)
+    with pytest.raises(SafetyError, match="dt"):
+        limit_floats([0.0] * 3, [0.0] * 3, limits.tolist(), speeds.tolist(), 0.0)
+    with pytest.raises(SafetyError, match="shape mismatch"):
+        limit_floats([0.0] * 2, [0.0] * 3, limits.tolist(), speeds.tolist(), 0.02)

@@ -36,7 +36,7 @@ from hs_robot.errors import SafeStopError, SafetyError
 from hs_robot.hal.gripper import GripCommand, GripState
 from hs_robot.hal.options import BackendOptions
 from hs_robot.outputs import OutputResults
-from hs_robot.safety import float_list, limit_command
+from hs_robot.safety import float_list, limit_command, limit_floats
 
 FloatArray = npt.NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -208,12 +208,6 @@ class SendStats:
     per_arm_limit_violations: dict[str, int] = field(default_factory=dict)
 
 
-def _frozen(a: FloatArray) -> FloatArray:
-    """``a`` made read-only (the Hal's per-arm constants)."""
-    a.setflags(write=False)
-    return a
-
-
 class Hal:
     """The one façade between the application and a backend.
 
@@ -251,11 +245,12 @@ class Hal:
             name: (np.array([[a.description.gripper.lower, a.description.gripper.upper]]),
                    [a.description.gripper.max_speed])
             for name, a in backend.arms.items()}
-        # An arm's joints and its gripper are clamped in one limit_command call (joint by joint,
-        # as two calls would): limits and speeds with the gripper's as the last row.
-        self._with_gripper = {
-            name: (_frozen(np.vstack((a.limits, self._grip_limits[name][0]))),
-                   _frozen(np.append(a.max_speed, a.description.gripper.max_speed)))
+        # An arm's joints and its gripper are clamped in one call of the clamp (joint by joint,
+        # as two calls would): limits and speeds with the gripper's as the last row, as float
+        # lists converted once for limit_floats (every frame clamps with them).
+        self._with_gripper_floats = {
+            name: (np.vstack((a.limits, self._grip_limits[name][0])).tolist(),
+                   np.append(a.max_speed, a.description.gripper.max_speed).tolist())
             for name, a in backend.arms.items()}
 
     @property
@@ -433,9 +428,11 @@ class Hal:
                 if prev is None:  # nothing known: the command itself, inside the limits
                     lo, hi = self._grip_limits[name][0][0].tolist()
                     prev = min(max(goal, lo), hi) if math.isfinite(goal) else goal
-                limits, speeds = self._with_gripper[name]
-                res = limit_command([*float_list(target), float(goal)],
-                                    [*last[name].tolist(), float(prev)], limits, speeds, dt)
+                limits, speeds = self._with_gripper_floats[name]
+                # limit_command's conversions, done here: the limits once, the command and the
+                # previous one as Python floats (float_list checks the command is 1-D).
+                res = limit_floats([*float_list(target), float(goal)],
+                                   [*last[name].tolist(), float(prev)], limits, speeds, dt)
                 q = res.q
                 sent[name] = q[:-1]
                 qg = q.tolist()[-1]
