@@ -616,19 +616,13 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def _sum_floats(v: Sequence[float]) -> float:
-    """The terms added first to last (as :func:`_contract`)."""
-    out = v[0]
-    for x in v[1:]:
-        out = out + x
-    return out
-
-
 def _dot_floats(a: Sequence[float], b: Sequence[float]) -> float:
     """The sum of a_i b_i, i in order (as :func:`_dot_rows`)."""
-    out = a[0] * b[0]
-    for x, y in zip(a[1:], b[1:]):
-        out = out + x * y
+    pairs = zip(a, b)
+    x, y = next(pairs)
+    out = x * y
+    for x, y in pairs:
+        out += x * y
     return out
 
 
