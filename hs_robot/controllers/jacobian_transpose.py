@@ -32,6 +32,7 @@ from hs_robot.controllers.task_priority import (
     TaskPrioritySolver,
     float_null_step,
     numpy_null_step,
+    transpose_step_all_free,
 )
 
 
@@ -144,9 +145,14 @@ class JacobianTransposeController(TaskPrioritySolver):
             left_sq += rx * rx + ry * ry + rz * rz
         if left_sq <= skip_sq:
             return q1
+        gram = (a00, a01, a02, a11, a12, a22)
+        out = transpose_step_all_free(cols, axes, dirs, errs, q1, lo, hi, self._float_sigma2,
+                                      gram)
+        if out is not None:
+            return out
         free = [True] * len(q)
         step = float_null_step(cols, axes, dirs, errs, free, q1, lo, hi, None,
-                               self._float_sigma2, (a00, a01, a02, a11, a12, a22))
+                               self._float_sigma2, gram)
         if step is None:
             step = numpy_null_step(cols, axes, dirs, errs, free, q1, lo, hi, self._sigma_tol,
                                    None)

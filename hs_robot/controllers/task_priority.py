@@ -568,6 +568,71 @@ def _transpose_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Seque
     return step if scale == 1.0 else [scale * d for d in step]
 
 
+def transpose_step_all_free(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[Vec3],
+                            errs: Sequence[Vec3], q: Sequence[float], lo: Sequence[float],
+                            hi: Sequence[float], sigma2: float, gram: Sym3
+                            ) -> list[float] | None:
+    """The iterate after JT's null-space step with every joint free, clipped into the box.
+
+    :func:`_transpose_null_step` on all joints (``gram`` is A over them), then
+    :func:`~hs_robot.controllers.frame.clip_step`, in their operations and order, for the
+    case that needs neither's bookkeeping: J1 of full rank, more than three joints, and no
+    joint resting on a bound the step pushes outward. Anything else returns None, and the
+    caller takes the general path.
+    """
+    if len(q) <= 3 or not full_rank3(gram, sigma2):
+        return None
+    mx = my = mz = 0.0
+    for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
+        mx += dy * ez - dz * ey
+        my += dz * ex - dx * ez
+        mz += dx * ey - dy * ex
+    a00, a01, a02, a11, a12, a22 = inverse3_sym(gram)
+    r: list[float] = []
+    b0 = b1 = b2 = 0.0
+    for (wx, wy, wz), (jx, jy, jz) in zip(axes, cols):
+        x = wx * mx + wy * my + wz * mz
+        r.append(x)
+        b0 += jx * x
+        b1 += jy * x
+        b2 += jz * x
+    z0 = a00 * b0 + a01 * b1 + a02 * b2  # A^-1 J1 r
+    z1 = a01 * b0 + a11 * b1 + a12 * b2
+    z2 = a02 * b0 + a12 * b1 + a22 * b2
+    g: list[float] = []
+    vx = vy = vz = 0.0
+    for x, (jx, jy, jz), (wx, wy, wz) in zip(r, cols, axes):
+        gi = x - (jx * z0 + jy * z1 + jz * z2)
+        g.append(gi)
+        vx += gi * wx
+        vy += gi * wy
+        vz += gi * wz
+    vv = ev = 0.0
+    for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
+        px, py, pz = vy * dz - vz * dy, vz * dx - vx * dz, vx * dy - vy * dx
+        vv += px * px + py * py + pz * pz
+        ev += ex * px + ey * py + ez * pz
+    alpha = ev / vv if vv > 1e-300 else 0.0
+    step = [alpha * gi for gi in g]
+    scale = 1.0  # _fit_or_block, a blocked joint handed back
+    for d, x, lb, ub in zip(step, q, lo, hi):
+        if d > 0.0:
+            if x >= ub:
+                return None
+            if x + d > ub:
+                scale = min(scale, (ub - x) / d)
+        elif d < 0.0:
+            if x <= lb:
+                return None
+            if x + d < lb:
+                scale = min(scale, (x - lb) / -d)
+    out: list[float] = []
+    for x, d, a, b in zip(q, step, lo, hi):  # clip_step of the (scaled) step
+        x += 1.0 * (d if scale == 1.0 else scale * d)
+        out.append(a if x < a else b if x > b else x)
+    return out
+
+
 def null_basis(cols: Sequence[Vec3], active: Sequence[bool], a_inv: Sym3
                ) -> list[list[float]] | None:
     """An orthonormal basis of the null space of the active joints' J1, if it has 1 or 2 vectors.
