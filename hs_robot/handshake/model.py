@@ -379,9 +379,25 @@ class _Arms(NamedTuple):
         return out
 
 
-#: Unmounted, unscaled planning models by (description, joint margin), shared by every plan
-#: of this process.
+#: Planning models by (description, joint margin), shared by every plan of this process
+#: (:func:`_shared_model`).
 _UNMOUNTED: dict[tuple[ArmDescription, float], ArmModel] = {}
+
+
+def _shared_model(description: ArmDescription, margin: float) -> ArmModel:
+    """:func:`_planning_model`, built once per (description, margin) in this process.
+
+    A model is a function of these two only (frozen description, fixed margin), so sharing it
+    changes no plan; building one (its generated kinematics included) costs more than some of
+    the solves it is used for.
+    """
+    key = (description, margin)
+    model = _UNMOUNTED.get(key)
+    if model is None:
+        if len(_UNMOUNTED) >= 64:  # bounded: descriptions are few in practice
+            _UNMOUNTED.clear()
+        model = _UNMOUNTED[key] = _planning_model(description, margin)
+    return model
 
 
 def _planning_model(description: ArmDescription, margin: float) -> ArmModel:
@@ -406,12 +422,8 @@ def _arms(chs: Sequence[Character], models: list[ArmModel], margin: float) -> _A
     """Row arrays of ``chs``; planning models are appended to ``models`` as met."""
     group = []
     for ch in chs:
-        key = (replace(ch.arm.description, mounting=Mounting(), scale=1.0), margin)
-        model = _UNMOUNTED.get(key)
-        if model is None:
-            if len(_UNMOUNTED) >= 64:  # bounded: descriptions are few in practice
-                _UNMOUNTED.clear()
-            model = _UNMOUNTED[key] = _planning_model(key[0], margin)
+        model = _shared_model(replace(ch.arm.description, mounting=Mounting(), scale=1.0),
+                              margin)
         g = next((i for i, m in enumerate(models) if m is model), None)
         if g is None:
             models.append(model)
@@ -649,7 +661,7 @@ def _contact_pose(arms: _Arms, models: list[ArmModel],
     imposed. Both hands of a pair pitch alike, so the palms still face each other.
     """
     anchor, normal, level = grips
-    roomy = [_planning_model(m.description, _CONTACT_ROOM) for m in models]
+    roomy = [_shared_model(m.description, _CONTACT_ROOM) for m in models]
     q, err, _ = _reach(arms, roomy, grips, arms.home, _CONTACT_ITERATIONS)
     n_now, f_now = _hand_directions(arms, models, q)
     pitch = np.arcsin(np.clip(f_now[:, 2], -1.0, 1.0))
