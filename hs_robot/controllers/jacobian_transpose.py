@@ -123,14 +123,12 @@ class JacobianTransposeController(TaskPrioritySolver):
         y0, y1, y2 = conjugate_residual3((a00 + lam2, a01, a02, a11 + lam2, a12, a22 + lam2), e,
                                          self.config.conjugate_steps, self._min_gain2)
         q1: list[float] = []
-        for (x, y, z), qi, a, b in zip(cols, q, lo, hi):
+        w1x = w1y = w1z = 0.0  # what the step turns the directions by (residual_direction_errors)
+        for (x, y, z), qi, a, b, (wx, wy, wz) in zip(cols, q, lo, hi, axes):
             v = qi + (x * y0 + y * y1 + z * y2)
             if not a <= v <= b:  # the clamping loop's case (NaN too): the general path
                 return super()._oriented_step(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq)
             q1.append(v)
-        # residual_direction_errors: what the position step already turned the directions by.
-        w1x = w1y = w1z = 0.0
-        for v, qi, (wx, wy, wz) in zip(q1, q, axes):
             d = v - qi
             w1x += d * wx
             w1y += d * wy

@@ -613,9 +613,11 @@ def transpose_step_all_free(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Se
         vv += px * px + py * py + pz * pz
         ev += ex * px + ey * py + ez * pz
     alpha = ev / vv if vv > 1e-300 else 0.0
-    step = [alpha * gi for gi in g]
+    step: list[float] = []
     scale = 1.0  # _fit_or_block, a blocked joint handed back
-    for d, x, lb, ub in zip(step, q, lo, hi):
+    for gi, x, lb, ub in zip(g, q, lo, hi):
+        d = alpha * gi
+        step.append(d)
         if d > 0.0:
             if x >= ub:
                 return None
