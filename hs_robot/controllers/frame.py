@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -37,13 +37,20 @@ FloatArray = npt.NDArray[np.float64]
 _F64 = np.dtype(np.float64)
 
 
+_PACKERS: dict[int, Callable[..., bytes]] = {}
+
+
 def _frozen_vector(q: list[float]) -> FloatArray:
     """A read-only float64 array of ``q``, as a view of immutable bytes.
 
     The same values as ``np.array(q)`` with its write flag cleared, for less (every step's
     result is one).
     """
-    out: FloatArray = np.frombuffer(struct.pack(f"={len(q)}d", *q))
+    n = len(q)
+    pack = _PACKERS.get(n)
+    if pack is None:
+        pack = _PACKERS[n] = struct.Struct(f"={n}d").pack  # native doubles, as frombuffer reads
+    out: FloatArray = np.frombuffer(pack(*q))
     return out
 
 
