@@ -317,12 +317,26 @@ def _jt_iteration_cases(arm: ArmModel, count: int, seed: int) -> list[tuple[list
     return cases
 
 
+def _tilted_arm() -> ArmModel:
+    """The default arm with a wrist axis off the coordinate axes, mounted and scaled."""
+    from dataclasses import replace
+
+    from hs_robot.arm import ArmDescription
+
+    d = ArmDescription.default()
+    joints = list(d.joints)
+    joints[3] = replace(joints[3], axis=(0.0, 0.6, 0.8))
+    d = replace(d, joints=tuple(joints))
+    return ArmModel(d.with_mounting((0.3, -0.2, 0.05), 0.7).with_scale(1.3))
+
+
+@pytest.mark.parametrize("arm", [ARM, _tilted_arm()], ids=["default", "tilted"])
 def test_jt_written_out_iteration_matches_the_general_one(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    """JT's written-out oriented iteration (columns, Gram, conjugate steps, residual, null-space
-    step in one pass) returns exactly the floats of the general task-priority iteration, for
-    palm and finger, palm only, and boxes that pinch the position step (where it hands over
-    to the general iteration)."""
+        monkeypatch: pytest.MonkeyPatch, arm: ArmModel) -> None:
+    """JT's oriented iteration generated for the arm's joints (columns, Gram, conjugate steps,
+    residual, null-space step written out) returns exactly the floats of the general
+    task-priority iteration, for palm and finger, palm only, and boxes that pinch the position
+    step (where it hands over to the general iteration)."""
     from hs_robot.controllers.frame import begin
     from hs_robot.controllers.jacobian_transpose import JacobianTransposeController
     from hs_robot.controllers.task_priority import (
@@ -338,13 +352,13 @@ def test_jt_written_out_iteration_matches_the_general_one(
         handed_over.append(1)
         return reference(self, *args)  # type: ignore[arg-type]
 
-    ctl = JacobianTransposeController(ARM)
-    cases = _jt_iteration_cases(ARM, 300, 4)
+    ctl = JacobianTransposeController(arm)
+    cases = _jt_iteration_cases(arm, 300, 4)
     for q, lo, hi, target, normal, finger in cases:
         for fng in (finger, None):
-            frame = begin(ARM, np.array(q), HandTarget(target, normal, fng), 1.0 / 60, None)
-            c = ARM.chain(q)
-            dirs, errs, norm = direction_errors(c.rotation, wanted_directions(ARM, frame))
+            frame = begin(arm, np.array(q), HandTarget(target, normal, fng), 1.0 / 60, None)
+            c = arm.chain(q)
+            dirs, errs, norm = direction_errors(c.rotation, wanted_directions(arm, frame))
             e = (frame.position[0] - c.hand[0], frame.position[1] - c.hand[1],
                  frame.position[2] - c.hand[2])
             args = (c, list(q), lo, hi, e, dirs, errs, min(1.0, 0.5 / norm), 1e-14)
@@ -355,3 +369,22 @@ def test_jt_written_out_iteration_matches_the_general_one(
             assert fast == ref
     assert 0 < len(handed_over) < len(cases)  # both the written-out and the general case ran
     assert len(handed_over) > len(cases) // 3
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 6, 7])
+def test_jt_step_is_generated_for_any_joint_count(n: int) -> None:
+    """The generated JT step compiles for other joint counts; with three joints or fewer (no
+    null space) it hands an iteration that needs the direction step to the general one."""
+    from hs_robot.arm.model import Chain
+    from hs_robot.controllers.unrolled_jt import jt_step
+
+    step = jt_step(n)
+    rng = np.random.default_rng(n)
+    pos = [tuple(rng.normal(size=3).tolist()) for _ in range(n)]
+    axes = [(0.0, 0.0, 1.0) if i % 2 else (0.0, 1.0, 0.0) for i in range(n)]
+    chain = Chain(pos, axes, (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), (0.3, 0.1, 0.2))
+    args = (chain, [0.0] * n, [-1.0] * n, [1.0] * n, (1e-4, 0.0, 0.0), [(0.0, 1.0, 0.0)],
+            [(0.0, 0.0, 0.0)], 1.0)
+    assert step(*args, 1.0, 1e-6, 3, 0.0, 0.0) is not None  # no direction error left
+    out = step(*args[:-2], [(0.0, 0.0, 0.05)], 1.0, 0.0, 1e-6, 3, 0.0, 0.0)
+    assert (out is None) == (n <= 3)

@@ -26,14 +26,13 @@ from hs_robot.arm import ArmModel, Chain
 from hs_robot.config import check_float, check_int
 from hs_robot.controllers.config import JacobianSolverConfig, build_config
 from hs_robot.controllers.floatmath import Vec3, conjugate_residual3
-from hs_robot.controllers.frame import clip_step
 from hs_robot.controllers.task_priority import (
     FLOAT_SIGMA_REACH,
     TaskPrioritySolver,
     float_null_step,
     numpy_null_step,
-    transpose_step_all_free,
 )
+from hs_robot.controllers.unrolled_jt import jt_step
 
 
 @dataclass(frozen=True)
@@ -84,6 +83,7 @@ class JacobianTransposeController(TaskPrioritySolver):
         self._float_sigma2 = (FLOAT_SIGMA_REACH * r) ** 2
         self._damping2 = (self.config.damping_reach * r) ** 2
         self._min_gain2 = (self.config.min_gain_reach * r) ** 2
+        self._unrolled = jt_step(arm.n)
 
     def _primary_solve(self, cols: list[Vec3], free: list[bool], e: Vec3) -> list[float]:
         """Conjugate transpose steps toward ``e`` over the free joints: J^T y."""
@@ -96,65 +96,18 @@ class JacobianTransposeController(TaskPrioritySolver):
     def _oriented_step(self, c: Chain, q: list[float], lo: list[float], hi: list[float],
                        e: Vec3, dirs: list[Vec3], dir_errs: list[Vec3], scale: float,
                        skip_sq: float) -> list[float]:
-        """:meth:`TaskPrioritySolver._oriented_step` with JT's steps written out.
+        """:meth:`TaskPrioritySolver._oriented_step` with JT's steps written out for this arm.
 
-        The common iteration (the position step stays in the box) in one pass: the columns
-        with their Gram matrix, the conjugate steps, the residual direction errors, and the
-        null-space step on that same Gram matrix; the same operations in the same order as the
-        general path, which takes over where the position step would leave the box (its
-        clamping loop). Oriented JT runs this on every frame.
+        The common iteration (the position step stays in the box, the direction step blocks
+        no joint) by the code generated for the arm's joint count
+        (:mod:`~hs_robot.controllers.unrolled_jt`: the same floats); the general iteration
+        where that says it cannot. Oriented JT runs this on every frame.
         """
-        hx, hy, hz = c.hand
-        axes = c.axes
-        cols: list[Vec3] = []
-        a00 = a01 = a02 = a11 = a12 = a22 = 0.0  # gram3 over every joint
-        for (px, py, pz), (wx, wy, wz) in zip(c.positions, axes):  # position_columns
-            x = wy * (hz - pz) - wz * (hy - py)
-            y = wz * (hx - px) - wx * (hz - pz)
-            z = wx * (hy - py) - wy * (hx - px)
-            cols.append((x, y, z))
-            a00 += x * x
-            a01 += x * y
-            a02 += x * z
-            a11 += y * y
-            a12 += y * z
-            a22 += z * z
-        lam2 = self._damping2
-        y0, y1, y2 = conjugate_residual3((a00 + lam2, a01, a02, a11 + lam2, a12, a22 + lam2), e,
-                                         self.config.conjugate_steps, self._min_gain2)
-        q1: list[float] = []
-        w1x = w1y = w1z = 0.0  # what the step turns the directions by (residual_direction_errors)
-        for (x, y, z), qi, a, b, (wx, wy, wz) in zip(cols, q, lo, hi, axes):
-            v = qi + (x * y0 + y * y1 + z * y2)
-            if not a <= v <= b:  # the clamping loop's case (NaN too): the general path
-                return super()._oriented_step(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq)
-            q1.append(v)
-            d = v - qi
-            w1x += d * wx
-            w1y += d * wy
-            w1z += d * wz
-        errs: list[Vec3] = []
-        left_sq = 0.0
-        for (dx, dy, dz), (ax, ay, az) in zip(dirs, dir_errs):
-            rx = scale * ax - (w1y * dz - w1z * dy)
-            ry = scale * ay - (w1z * dx - w1x * dz)
-            rz = scale * az - (w1x * dy - w1y * dx)
-            errs.append((rx, ry, rz))
-            left_sq += rx * rx + ry * ry + rz * rz
-        if left_sq <= skip_sq:
-            return q1
-        gram = (a00, a01, a02, a11, a12, a22)
-        out = transpose_step_all_free(cols, axes, dirs, errs, q1, lo, hi, self._float_sigma2,
-                                      gram)
+        out = self._unrolled(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq, self._damping2,
+                             self.config.conjugate_steps, self._min_gain2, self._float_sigma2)
         if out is not None:
             return out
-        free = [True] * len(q)
-        step = float_null_step(cols, axes, dirs, errs, free, q1, lo, hi, None,
-                               self._float_sigma2, gram)
-        if step is None:
-            step = numpy_null_step(cols, axes, dirs, errs, free, q1, lo, hi, self._sigma_tol,
-                                   None)
-        return clip_step(q1, step, lo, hi)
+        return super()._oriented_step(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq)
 
     def _secondary_step(self, cols: list[Vec3], axes: list[Vec3], dirs: list[Vec3],
                         errs: list[Vec3], free: list[bool], q: list[float], lo: list[float],
