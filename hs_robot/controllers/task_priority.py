@@ -16,6 +16,7 @@ finger direction ``dirs``, whose Jacobian J2 has the columns axis_i x d_k.
 from __future__ import annotations
 
 import abc
+import functools
 import math
 from collections.abc import Callable, Sequence
 
@@ -71,6 +72,19 @@ class TaskPrioritySolver(IterativeController):
         if frame.normal is not None or frame.finger is not None:  # frame.oriented
             return self._solve_oriented(frame, q)
         return self._solve_position(frame, q)
+
+    @functools.cached_property
+    def _oriented_constants(self) -> tuple[float, float, Vec3, Vec3]:
+        """This solver's per-step constants of the oriented path, worked out once.
+
+        (largest position error per step [m], the secondary step's skip threshold (squared, as
+        a direction error), palm normal and finger axis in the hand frame).
+        """
+        reach = self.arm.reach
+        hand = self.arm.description.hand
+        return (self.config.error_clamp_reach * reach,
+                (SECONDARY_SKIP * self.config.tolerance_m / reach) ** 2,
+                hand.palm_normal, hand.finger_axis)
 
     def _gram(self, cols: list[Vec3], free: list[bool]) -> Sym3:
         """A = J J^T over the free columns; the secondary step of the same iteration reuses it."""
@@ -171,10 +185,14 @@ class TaskPrioritySolver(IterativeController):
         chain_of = arm.chain
         lo, hi = frame.lo, frame.hi
         tx, ty, tz = self._aim(frame)
-        wants = wanted_directions(arm, frame)
+        max_err, skip_sq, palm, finger = self._oriented_constants
+        # wanted_directions, with the hand axes looked up once.
+        wants: list[Want] = []
+        if frame.normal is not None:
+            wants.append((frame.normal, palm))
+        if frame.finger is not None:
+            wants.append((frame.finger, finger))
         reach = arm.reach
-        max_err = cfg.error_clamp_reach * reach
-        skip_sq = (SECONDARY_SKIP * cfg.tolerance_m / reach) ** 2
         its = 0
         c = chain_of(q)
         while True:
