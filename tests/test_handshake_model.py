@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from hs_robot.controllers import HandTarget
 from hs_robot.errors import InteractionError
 from hs_robot.handshake.character import Character, facing_pair
 from hs_robot.handshake.model import (
@@ -117,3 +118,21 @@ def test_plan_reaches_contact_and_both_shake_ends() -> None:
             assert ch.arm.within_limits(q)
         np.testing.assert_allclose(ch.arm.fk(low).elbow, plan.elbows_low[ch.name], atol=1e-9)
     assert plan.shake_ratio == pytest.approx(0.35, rel=1e-3)
+
+
+def test_grip_target_is_grip_targets_of_one_row() -> None:
+    """grip_target (one row in plain floats) gives the vectorised grip_targets' floats, through
+    the same HandTarget, for either arm of a turned and scaled pair and random contacts."""
+    from hs_robot.handshake.model import grip_targets
+
+    rng = np.random.default_rng(0)
+    left, right = facing_pair(0.45, scales=(0.8, 1.3))
+    for arm in (left.arm, right.arm):
+        for c in rng.normal(0.0, 0.3, (200, 3)):
+            anchor, normal, finger = grip_targets(
+                arm.base_position[None], arm.forward_dir()[None],
+                np.array([0.5 * arm.palm_thickness]), c[None])
+            ref = HandTarget(position=anchor[0], normal=normal[0], finger=finger[0])
+            got = grip_target(arm, c)
+            for f in ("position", "normal", "finger"):
+                assert getattr(got, f).tolist() == getattr(ref, f).tolist()

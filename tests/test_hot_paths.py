@@ -388,3 +388,19 @@ def test_jt_step_is_generated_for_any_joint_count(n: int) -> None:
     assert step(*args, 1.0, 1e-6, 3, 0.0, 0.0) is not None  # no direction error left
     out = step(*args[:-2], [(0.0, 0.0, 0.05)], 1.0, 0.0, 1e-6, 3, 0.0, 0.0)
     assert (out is None) == (n <= 3)
+
+
+def test_all_close_is_numpys_allclose() -> None:
+    """The animations' float allclose decides as np.allclose, near its tolerance and with
+    infinities and NaN."""
+    from hs_robot.handshake.animation import _all_close
+
+    rng = np.random.default_rng(2)
+    for _ in range(3000):
+        a = rng.normal(size=3)
+        b = a + rng.normal(size=3) * 10.0 ** rng.uniform(-12.0, -3.0)
+        assert _all_close(a, b) == bool(np.allclose(a, b))
+    inf = np.array([np.inf, 0.0, 1.0])
+    nan = np.array([np.nan, 0.0, 1.0])
+    for a, b in ((inf, inf), (inf, -inf), (nan, nan), (inf, np.zeros(3))):
+        assert _all_close(a, b) == bool(np.allclose(a, b))

@@ -27,6 +27,18 @@ def unit(v: FloatArray) -> FloatArray:
     return out
 
 
+def _all_close(a: FloatArray, b: FloatArray) -> bool:
+    """``np.allclose(a, b)`` (rtol 1e-5, atol 1e-8) of two short vectors, in plain floats.
+
+    The same test element by element (isclose: |a - b| <= atol + rtol |b| with b finite, or
+    a == b), without numpy's per-call cost: every partial animation asks it once.
+    """
+    for x, y in zip(a.tolist(), b.tolist()):
+        if not ((abs(x - y) <= 1e-8 + 1e-5 * abs(y) and math.isfinite(y)) or x == y):
+            return False
+    return True
+
+
 class ShakePath(MotionPath):
     """The shared shake path of the point of contact (section 6).
 
@@ -123,7 +135,7 @@ class PartialAnimation:
             self._n1, self._f1 = self._n0, self._f0
         else:
             self._n1, self._f1 = (np.asarray(v, dtype=np.float64) for v in end_orientation)
-        self._fixed = bool(np.allclose(self._n0, self._n1) and np.allclose(self._f0, self._f1))
+        self._fixed = _all_close(self._n0, self._n1) and _all_close(self._f0, self._f1)
         self._offset = None if offset is None else np.asarray(offset, dtype=np.float64)
         self._offset_xyz = None if self._offset is None else tuple(self._offset.tolist())
         self._vecs = tuple(v.tolist() for v in (self._f0, self._f1, self._n0, self._n1))

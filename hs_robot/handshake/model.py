@@ -111,6 +111,10 @@ def contact_weight(d_left: float, d_right: float, shift: float) -> float:
     return 0.5 + shift * (d_left - d_right)
 
 
+#: Fixed-point steps that settle a grip target's palm normal on where its anchor ends up.
+_GRIP_STEPS = 6
+
+
 def grip_target(arm: ArmModel, contact: npt.ArrayLike) -> HandTarget:
     """Hand target that puts this arm's palm surface on ``contact``.
 
@@ -119,10 +123,21 @@ def grip_target(arm: ArmModel, contact: npt.ArrayLike) -> HandTarget:
     ``contact`` along that normal. Since the normal depends on where the anchor ends up, a few
     fixed-point steps settle it (it converges after 2-3 for any sensible geometry).
     """
-    c = np.asarray(contact, dtype=np.float64).reshape(1, 3)
-    anchor, normal, finger = grip_targets(arm.base_position[None], arm.forward_dir()[None],
-                                          np.array([0.5 * arm.palm_thickness]), c)
-    return HandTarget(position=anchor[0], normal=normal[0], finger=finger[0])
+    # grip_targets of one row in plain floats: the same operations (its hypot is numpy's,
+    # which is not always libm's), without numpy's cost per call on one row.
+    cx, cy, cz = np.asarray(contact, dtype=np.float64).reshape(3).tolist()
+    bx, by, _ = arm.base_position.tolist()
+    fx, fy, _ = arm.forward_dir().tolist()
+    half = 0.5 * arm.palm_thickness
+    ax, ay = cx + half * fy, cy - half * fx
+    for _ in range(_GRIP_STEPS):
+        dx, dy = ax - bx, ay - by
+        n = float(np.hypot(dx, dy))
+        if n > 1e-9:
+            fx, fy = dx / n, dy / n
+        ax, ay = cx + half * fy, cy - half * fx
+    return HandTarget(position=np.array([ax, ay, cz]), normal=np.array([-fy, fx, 0.0]),
+                      finger=np.array([fx, fy, 0.0]))
 
 
 def grip_targets(base: FloatArray, forward: FloatArray, half_thickness: FloatArray,
@@ -143,7 +158,7 @@ def grip_targets(base: FloatArray, forward: FloatArray, half_thickness: FloatArr
     fx, fy = forward[:, 0], forward[:, 1]
     # normal = z x finger = (-fy, fx, 0); anchor = contact - half * normal (z unchanged).
     ax, ay = cx + half_thickness * fy, cy - half_thickness * fx
-    for _ in range(6):
+    for _ in range(_GRIP_STEPS):
         dx, dy = ax - bx, ay - by
         n = np.hypot(dx, dy)
         ok = n > 1e-9
