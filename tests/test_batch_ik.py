@@ -229,3 +229,38 @@ def test_arms_off_the_coordinate_axes_take_the_numpy_path() -> None:
     q_true = random_q(arm, 4, 21)
     res = solve_reach_batch(arm, arm.fk_batch(q_true).hand, q0=q_true + 0.05)
     assert np.all(res.error_m <= 1e-4)
+
+
+@pytest.mark.parametrize("n", [1, 3, 5, 7])
+@pytest.mark.parametrize("k", [1, 3, 6])
+def test_written_out_damped_solve_is_the_loops(n: int, k: int) -> None:
+    """The damped null-space solve generated for n joints and k rows gives the floats of its
+    loops: J2 N and its Gram summed term by term, then spd_solve."""
+    import math as m
+
+    from hs_robot.arm.batch_ik import spd_solve
+    from hs_robot.arm.unrolled_ik import damped_solve
+
+    rng = np.random.default_rng(10 * n + k)
+    for _ in range(20):
+        rows = rng.normal(size=(k, n)).tolist()
+        nul = rng.normal(size=(n, n)).tolist()
+        err = rng.normal(size=k).tolist()
+        j2n = []
+        for r in rows:
+            line = [r[0] * x for x in nul[0]]
+            for rm, nrow in zip(r[1:], nul[1:]):
+                line = [acc + rm * x for acc, x in zip(line, nrow)]
+            j2n.append(line)
+        g = [[j2n[0][i] * j2n[0][j] for j in range(i + 1)] for i in range(n)]
+        rhs = [x * err[0] for x in j2n[0]]
+        for line, e in zip(j2n[1:], err[1:]):
+            for i in range(n):
+                for j in range(i + 1):
+                    g[i][j] += line[i] * line[j]
+                rhs[i] += line[i] * e
+        for i in range(n):
+            for j in range(i):
+                g[i][j] += 0.0
+            g[i][i] += 0.01
+        assert damped_solve(n, k)(rows, nul, err, 0.01) == spd_solve(g, rhs, m.sqrt)

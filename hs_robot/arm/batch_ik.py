@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm.model import ArmModel, Chain, trig_agrees
+from hs_robot.arm.unrolled_ik import damped_solve
 from hs_robot.config import check_float
 from hs_robot.errors import ConfigError
 
@@ -38,9 +39,10 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 #: Batches of at most this many rows are solved row by row in plain floats (:func:`_solve_rows`):
 #: numpy's cost is per call, about 1 us an operation whatever the rows, and the planner of one
-#: pair asks for 2-14 rows at a time. Both paths give a row the same floats, so which one ran
+#: pair asks for 2-14 rows at a time (14: the levels along the shake, faster in floats than numpy
+#: since the damped solve is written out). Both paths give a row the same floats, so which one ran
 #: never shows (a row's result does not depend on its batch).
-FLOAT_ROWS = 8
+FLOAT_ROWS = 16
 
 
 @dataclass(frozen=True)
@@ -447,33 +449,7 @@ class _Solver:
             nul = self._null_projector_row(jac, free)
             if nul is None:
                 return None
-            # J2 N: each row of J2 times each column of N.
-            first = nul[0]
-            rest = nul[1:]
-            j2n: list[list[float]] = []
-            for r in rows:
-                line = [r[0] * x for x in first]
-                for rm, nrow in zip(r[1:], rest):
-                    line = [acc + rm * x for acc, x in zip(line, nrow)]
-                j2n.append(line)
-            # Its Gram plus mu2 I (the lower triangle, which the Cholesky reads) and
-            # (J2 N)^T err, each summed over the rows of J2 N in order.
-            top = j2n[0]
-            g = [[top[i] * top[j] for j in range(i + 1)] for i in range(n)]
-            rhs = [x * err[0] for x in top]
-            for line, ek in zip(j2n[1:], err[1:]):
-                for i in range(n):
-                    li = line[i]
-                    gi = g[i]
-                    for j in range(i + 1):
-                        gi[j] += li * line[j]
-                    rhs[i] += li * ek
-            for i in range(n):
-                gi = g[i]
-                for j in range(i):
-                    gi[j] += 0.0  # mu2 I's off-diagonal, as numpy adds it
-                gi[i] += mu2
-            dq2 = spd_solve(g, rhs, math.sqrt)
+            dq2 = damped_solve(n, len(rows))(rows, nul, err, mu2)
             blocked = False
             for i in range(n):
                 d = dq2[i]
