@@ -501,3 +501,16 @@ def test_skipped_secondary_step_changes_no_result(name: str,
 
     for a, b in zip(frames(task_priority.SECONDARY_SKIP), frames(0.0)):
         np.testing.assert_allclose(a, b, rtol=0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", controller_names())
+def test_controllers_pickle_and_step_alike_after(name: str) -> None:
+    """A controller pickles (it keeps no generated function) and steps as the original does."""
+    import pickle
+
+    ctl = make_controller(name, ARM)
+    c = ARM.chain(ARM.home)
+    n, f = ARM.hand_rotation_axes(c.rotation)
+    target = HandTarget(np.array(c.hand) + 0.01, np.array(n), np.array(f))
+    back = pickle.loads(pickle.dumps(ctl))
+    assert back.solve(ARM.home, target, DT).q.tolist() == ctl.solve(ARM.home, target, DT).q.tolist()

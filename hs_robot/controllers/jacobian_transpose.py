@@ -83,7 +83,6 @@ class JacobianTransposeController(TaskPrioritySolver):
         self._float_sigma2 = (FLOAT_SIGMA_REACH * r) ** 2
         self._damping2 = (self.config.damping_reach * r) ** 2
         self._min_gain2 = (self.config.min_gain_reach * r) ** 2
-        self._unrolled = jt_step(arm.n)
 
     def _primary_solve(self, cols: list[Vec3], free: list[bool], e: Vec3) -> list[float]:
         """Conjugate transpose steps toward ``e`` over the free joints: J^T y."""
@@ -103,8 +102,9 @@ class JacobianTransposeController(TaskPrioritySolver):
         (:mod:`~hs_robot.controllers.unrolled_jt`: the same floats); the general iteration
         where that says it cannot. Oriented JT runs this on every frame.
         """
-        out = self._unrolled(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq, self._damping2,
-                             self.config.conjugate_steps, self._min_gain2, self._float_sigma2)
+        # Looked up, not kept: a controller holds no generated function, so it still pickles.
+        out = jt_step(len(q))(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq, self._damping2,
+                              self.config.conjugate_steps, self._min_gain2, self._float_sigma2)
         if out is not None:
             return out
         return super()._oriented_step(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq)

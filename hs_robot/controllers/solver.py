@@ -66,9 +66,6 @@ class IterativeController(Controller):
         self._predictor = Predictor(gain=warm_start_gain, curvature=warm_start_curvature)
         self._reach: GlobalReach | None = None
         self._facts = arm_facts(arm)
-        #: The hand position at q alone (the arm's generated forward kinematics without the
-        #: joints' frames): what :func:`finish` needs of a step's last iterate.
-        self._hand_at = arm.hand_at
 
     def reset(self) -> None:
         """Forget the previous frame (the warm start) and any goal posture."""

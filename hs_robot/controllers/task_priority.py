@@ -140,7 +140,7 @@ class TaskPrioritySolver(IterativeController):
             q = clamped_step(position_columns(c), list(mask), q, lo, hi, e, solve)
             its += 1
             if its >= cfg.iterations:  # (config: at least one iteration)
-                return Iterate(q, its, hand=self._hand_at(q))
+                return Iterate(q, its, hand=self.arm.hand_at(q))
             c = chain_of(q)
 
     def _primary_step(self, cols: list[Vec3], q: list[float], lo: list[float], hi: list[float],
@@ -210,7 +210,7 @@ class TaskPrioritySolver(IterativeController):
             q = self._oriented_step(c, q, lo, hi, (ex, ey, ez), dirs, dir_errs, scale, skip_sq)
             its += 1
             if its >= cfg.iterations:  # (config: at least one iteration)
-                return Iterate(q, its, hand=self._hand_at(q))
+                return Iterate(q, its, hand=self.arm.hand_at(q))
             c = chain_of(q)
 
     def _oriented_step(self, c: Chain, q: list[float], lo: list[float], hi: list[float],
