@@ -108,6 +108,15 @@ def test_generated_chain_is_the_joint_loop_float_for_float(which: str) -> None:
 
 
 @pytest.mark.parametrize("which", list(ARMS))
+def test_generated_hand_is_the_chains_hand(which: str) -> None:
+    """hand_at (the chain without the joints' frames) gives the chain's hand float for float."""
+    arm = ARMS[which]
+    for q in _random_q(arm, 12, 200):
+        assert arm.hand_at(q.tolist()) == arm.chain(q.tolist()).hand
+        assert arm.hand_at(q) == arm.chain(q).hand
+
+
+@pytest.mark.parametrize("which", list(ARMS))
 def test_generated_chain_agrees_with_fk_batch(which: str) -> None:
     """The generated chain and the vectorised fk_batch agree within 1e-12 on 100 poses."""
     arm = ARMS[which]
@@ -134,12 +143,12 @@ def test_general_arm_exercises_every_branch() -> None:
 
 
 def test_arms_of_one_structure_share_the_compiled_code() -> None:
-    """Arms differing only in size and mounting reuse one compiled factory."""
+    """Arms differing only in size and mounting reuse the compiled factories (chain, hand)."""
     ArmModel(ArmDescription.default())
     before = _factory.cache_info()
     arm = _variant(mounting=((1.5, -0.5, 0.2), 0.3), scale=2.5)
     after = _factory.cache_info()
-    assert after.misses == before.misses and after.hits == before.hits + 1
+    assert after.misses == before.misses and after.hits == before.hits + 2  # chain, hand_at
     assert arm.chain([0.0] * arm.n).hand == pytest.approx((1.5 + 2.5 * 0.35 * math.cos(0.3),
                                                            -0.5 + 2.5 * 0.35 * math.sin(0.3),
                                                            0.2 + 2.5 * 0.10))
@@ -151,6 +160,7 @@ def test_pickled_arm_gets_its_chain_back() -> None:
     back = pickle.loads(pickle.dumps(arm))
     q = [0.1, -0.2, 0.3, -0.4, 0.5]
     assert back.chain(q) == arm.chain(q)
+    assert back.hand_at(q) == arm.hand_at(q)
 
 
 def test_wrong_number_of_angles_is_refused() -> None:

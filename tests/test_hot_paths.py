@@ -296,3 +296,111 @@ def test_fit_scale_is_the_largest_step_inside_the_box() -> None:
     assert fit_scale(q, [2.0, 0.05, 0.1], lo, hi) == pytest.approx(0.5)
     assert fit_scale(q, [0.1, 0.4, 0.0], lo, hi) == pytest.approx(0.25)
     assert fit_scale(q, [0.1, 0.0, -0.1], lo, hi) == 0.0  # a joint on its bound, pushed out
+
+
+# --- the written-out JT iteration ---------------------------------------------------------------
+def _jt_iteration_cases(arm: ArmModel, count: int, seed: int) -> list[tuple[list[float], ...]]:
+    """Iterates, boxes and oriented targets near them; some boxes pinch the position step."""
+    rng = np.random.default_rng(seed)
+    lo, hi = arm.limits[:, 0], arm.limits[:, 1]
+    cases = []
+    for k in range(count):
+        q = rng.uniform(lo + 0.2, hi - 0.2)
+        c = arm.chain(q)
+        n, f = arm.hand_rotation_axes(c.rotation)
+        target = np.array(c.hand) + rng.normal(0.0, 0.01, 3)
+        normal = np.array(n) + rng.normal(0.0, 0.05, 3)
+        finger = np.array(f) + rng.normal(0.0, 0.05, 3)
+        step = 0.002 if k % 3 == 0 else 0.5  # a tight box makes the clamping loop decide
+        cases.append((q.tolist(), np.maximum(q - step, lo).tolist(),
+                      np.minimum(q + step, hi).tolist(), target, normal, finger))
+    return cases
+
+
+def _tilted_arm() -> ArmModel:
+    """The default arm with a wrist axis off the coordinate axes, mounted and scaled."""
+    from dataclasses import replace
+
+    from hs_robot.arm import ArmDescription
+
+    d = ArmDescription.default()
+    joints = list(d.joints)
+    joints[3] = replace(joints[3], axis=(0.0, 0.6, 0.8))
+    d = replace(d, joints=tuple(joints))
+    return ArmModel(d.with_mounting((0.3, -0.2, 0.05), 0.7).with_scale(1.3))
+
+
+@pytest.mark.parametrize("arm", [ARM, _tilted_arm()], ids=["default", "tilted"])
+def test_jt_written_out_iteration_matches_the_general_one(
+        monkeypatch: pytest.MonkeyPatch, arm: ArmModel) -> None:
+    """JT's oriented iteration generated for the arm's joints (columns, Gram, conjugate steps,
+    residual, null-space step written out) returns exactly the floats of the general
+    task-priority iteration, for palm and finger, palm only, and boxes that pinch the position
+    step (where it hands over to the general iteration)."""
+    from hs_robot.controllers.frame import begin
+    from hs_robot.controllers.jacobian_transpose import JacobianTransposeController
+    from hs_robot.controllers.task_priority import (
+        TaskPrioritySolver,
+        direction_errors,
+        wanted_directions,
+    )
+
+    reference = TaskPrioritySolver._oriented_step
+    handed_over = []
+
+    def counted(self: TaskPrioritySolver, *args: object) -> list[float]:
+        handed_over.append(1)
+        return reference(self, *args)  # type: ignore[arg-type]
+
+    ctl = JacobianTransposeController(arm)
+    cases = _jt_iteration_cases(arm, 300, 4)
+    for q, lo, hi, target, normal, finger in cases:
+        for fng in (finger, None):
+            frame = begin(arm, np.array(q), HandTarget(target, normal, fng), 1.0 / 60, None)
+            c = arm.chain(q)
+            dirs, errs, norm = direction_errors(c.rotation, wanted_directions(arm, frame))
+            e = (frame.position[0] - c.hand[0], frame.position[1] - c.hand[1],
+                 frame.position[2] - c.hand[2])
+            args = (c, list(q), lo, hi, e, dirs, errs, min(1.0, 0.5 / norm), 1e-14)
+            ref = reference(ctl, *args)
+            monkeypatch.setattr(TaskPrioritySolver, "_oriented_step", counted)
+            fast = ctl._oriented_step(*args)
+            monkeypatch.setattr(TaskPrioritySolver, "_oriented_step", reference)
+            assert fast == ref
+    assert 0 < len(handed_over) < len(cases)  # both the written-out and the general case ran
+    assert len(handed_over) > len(cases) // 3
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 6, 7])
+def test_jt_step_is_generated_for_any_joint_count(n: int) -> None:
+    """The generated JT step compiles for other joint counts; with three joints or fewer (no
+    null space) it hands an iteration that needs the direction step to the general one."""
+    from hs_robot.arm.model import Chain
+    from hs_robot.controllers.unrolled_jt import jt_step
+
+    step = jt_step(n)
+    rng = np.random.default_rng(n)
+    pos = [tuple(rng.normal(size=3).tolist()) for _ in range(n)]
+    axes = [(0.0, 0.0, 1.0) if i % 2 else (0.0, 1.0, 0.0) for i in range(n)]
+    chain = Chain(pos, axes, (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), (0.3, 0.1, 0.2))
+    args = (chain, [0.0] * n, [-1.0] * n, [1.0] * n, (1e-4, 0.0, 0.0), [(0.0, 1.0, 0.0)],
+            [(0.0, 0.0, 0.0)], 1.0)
+    assert step(*args, 1.0, 1e-6, 3, 0.0, 0.0) is not None  # no direction error left
+    out = step(*args[:-2], [(0.0, 0.0, 0.05)], 1.0, 0.0, 1e-6, 3, 0.0, 0.0)
+    assert (out is None) == (n <= 3)
+
+
+def test_all_close_is_numpys_allclose() -> None:
+    """The animations' float allclose decides as np.allclose, near its tolerance and with
+    infinities and NaN."""
+    from hs_robot.handshake.animation import _all_close
+
+    rng = np.random.default_rng(2)
+    for _ in range(3000):
+        a = rng.normal(size=3)
+        b = a + rng.normal(size=3) * 10.0 ** rng.uniform(-12.0, -3.0)
+        assert _all_close(a, b) == bool(np.allclose(a, b))
+    inf = np.array([np.inf, 0.0, 1.0])
+    nan = np.array([np.nan, 0.0, 1.0])
+    for a, b in ((inf, inf), (inf, -inf), (nan, nan), (inf, np.zeros(3))):
+        assert _all_close(a, b) == bool(np.allclose(a, b))

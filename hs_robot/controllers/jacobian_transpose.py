@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from hs_robot.arm import ArmModel
+from hs_robot.arm import ArmModel, Chain
 from hs_robot.config import check_float, check_int
 from hs_robot.controllers.config import JacobianSolverConfig, build_config
 from hs_robot.controllers.floatmath import Vec3, conjugate_residual3
@@ -32,6 +32,7 @@ from hs_robot.controllers.task_priority import (
     float_null_step,
     numpy_null_step,
 )
+from hs_robot.controllers.unrolled_jt import jt_step
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,23 @@ class JacobianTransposeController(TaskPrioritySolver):
         y0, y1, y2 = conjugate_residual3((a00 + lam2, a01, a02, a11 + lam2, a12, a22 + lam2), e,
                                          self.config.conjugate_steps, self._min_gain2)
         return [(c[0] * y0 + c[1] * y1 + c[2] * y2) if f else 0.0 for c, f in zip(cols, free)]
+
+    def _oriented_step(self, c: Chain, q: list[float], lo: list[float], hi: list[float],
+                       e: Vec3, dirs: list[Vec3], dir_errs: list[Vec3], scale: float,
+                       skip_sq: float) -> list[float]:
+        """:meth:`TaskPrioritySolver._oriented_step` with JT's steps written out for this arm.
+
+        The common iteration (the position step stays in the box, the direction step blocks
+        no joint) by the code generated for the arm's joint count
+        (:mod:`~hs_robot.controllers.unrolled_jt`: the same floats); the general iteration
+        where that says it cannot. Oriented JT runs this on every frame.
+        """
+        # Looked up, not kept: a controller holds no generated function, so it still pickles.
+        out = jt_step(len(q))(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq, self._damping2,
+                              self.config.conjugate_steps, self._min_gain2, self._float_sigma2)
+        if out is not None:
+            return out
+        return super()._oriented_step(c, q, lo, hi, e, dirs, dir_errs, scale, skip_sq)
 
     def _secondary_step(self, cols: list[Vec3], axes: list[Vec3], dirs: list[Vec3],
                         errs: list[Vec3], free: list[bool], q: list[float], lo: list[float],

@@ -27,6 +27,18 @@ def unit(v: FloatArray) -> FloatArray:
     return out
 
 
+def _all_close(a: FloatArray, b: FloatArray) -> bool:
+    """``np.allclose(a, b)`` (rtol 1e-5, atol 1e-8) of two short vectors, in plain floats.
+
+    The same test element by element (isclose: |a - b| <= atol + rtol |b| with b finite, or
+    a == b), without numpy's per-call cost: every partial animation asks it once.
+    """
+    for x, y in zip(a.tolist(), b.tolist()):
+        if not ((abs(x - y) <= 1e-8 + 1e-5 * abs(y) and math.isfinite(y)) or x == y):
+            return False
+    return True
+
+
 class ShakePath(MotionPath):
     """The shared shake path of the point of contact (section 6).
 
@@ -86,9 +98,12 @@ class ShakePath(MotionPath):
 
     def sample_xyz(self, t: float) -> tuple[float, float, float]:
         """:meth:`sample` as a float triple."""
+        return self.at_level(self.level(t))
+
+    def at_level(self, level: float) -> tuple[float, float, float]:
+        """The position [m] at ``level`` (as :meth:`level` gives it): contact + level x shake."""
         # The same element-wise arithmetic as sample(), in floats.
         (cx, cy, cz), (sx, sy, sz) = self._contact_shake
-        level = self.level(t)
         return cx + level * sx, cy + level * sy, cz + level * sz
 
 
@@ -120,7 +135,7 @@ class PartialAnimation:
             self._n1, self._f1 = self._n0, self._f0
         else:
             self._n1, self._f1 = (np.asarray(v, dtype=np.float64) for v in end_orientation)
-        self._fixed = bool(np.allclose(self._n0, self._n1) and np.allclose(self._f0, self._f1))
+        self._fixed = _all_close(self._n0, self._n1) and _all_close(self._f0, self._f1)
         self._offset = None if offset is None else np.asarray(offset, dtype=np.float64)
         self._offset_xyz = None if self._offset is None else tuple(self._offset.tolist())
         self._vecs = tuple(v.tolist() for v in (self._f0, self._f1, self._n0, self._n1))
@@ -163,6 +178,13 @@ class PartialAnimation:
 
     def _position_xyz(self, t: float) -> tuple[float, float, float]:
         x, y, z = self.path.sample_xyz(t)
+        if self._offset_xyz is not None:
+            ox, oy, oz = self._offset_xyz
+            return x + ox, y + oy, z + oz
+        return x, y, z
+
+    def _offset_by(self, x: float, y: float, z: float) -> tuple[float, float, float]:
+        """A path position [m] with this animation's offset added."""
         if self._offset_xyz is not None:
             ox, oy, oz = self._offset_xyz
             return x + ox, y + oy, z + oz
@@ -223,10 +245,11 @@ class PitchedShake(PartialAnimation):
 
     def target(self, t: float) -> HandTarget:
         """The hand target at ``t``, the finger pitched for the path's level."""
-        level = self._shake_path.level(t)
+        path = self._shake_path
+        level = path.level(t)
         pitch = self._mid + (self._a + self._b * level) * level
         c, s = math.cos(pitch), math.sin(pitch)
-        pos = self._position_xyz(t)
+        pos = self._offset_by(*path.at_level(level))  # the level once: it costs a cosine
         fx, fy, fz = self._f3
         normal = self._n3
         if self._base is not None:

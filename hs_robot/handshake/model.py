@@ -111,6 +111,10 @@ def contact_weight(d_left: float, d_right: float, shift: float) -> float:
     return 0.5 + shift * (d_left - d_right)
 
 
+#: Fixed-point steps that settle a grip target's palm normal on where its anchor ends up.
+_GRIP_STEPS = 6
+
+
 def grip_target(arm: ArmModel, contact: npt.ArrayLike) -> HandTarget:
     """Hand target that puts this arm's palm surface on ``contact``.
 
@@ -119,10 +123,21 @@ def grip_target(arm: ArmModel, contact: npt.ArrayLike) -> HandTarget:
     ``contact`` along that normal. Since the normal depends on where the anchor ends up, a few
     fixed-point steps settle it (it converges after 2-3 for any sensible geometry).
     """
-    c = np.asarray(contact, dtype=np.float64).reshape(1, 3)
-    anchor, normal, finger = grip_targets(arm.base_position[None], arm.forward_dir()[None],
-                                          np.array([0.5 * arm.palm_thickness]), c)
-    return HandTarget(position=anchor[0], normal=normal[0], finger=finger[0])
+    # grip_targets of one row in plain floats: the same operations (its hypot is numpy's,
+    # which is not always libm's), without numpy's cost per call on one row.
+    cx, cy, cz = np.asarray(contact, dtype=np.float64).reshape(3).tolist()
+    bx, by, _ = arm.base_position.tolist()
+    fx, fy, _ = arm.forward_dir().tolist()
+    half = 0.5 * arm.palm_thickness
+    ax, ay = cx + half * fy, cy - half * fx
+    for _ in range(_GRIP_STEPS):
+        dx, dy = ax - bx, ay - by
+        n = float(np.hypot(dx, dy))
+        if n > 1e-9:
+            fx, fy = dx / n, dy / n
+        ax, ay = cx + half * fy, cy - half * fx
+    return HandTarget(position=np.array([ax, ay, cz]), normal=np.array([-fy, fx, 0.0]),
+                      finger=np.array([fx, fy, 0.0]))
 
 
 def grip_targets(base: FloatArray, forward: FloatArray, half_thickness: FloatArray,
@@ -143,7 +158,7 @@ def grip_targets(base: FloatArray, forward: FloatArray, half_thickness: FloatArr
     fx, fy = forward[:, 0], forward[:, 1]
     # normal = z x finger = (-fy, fx, 0); anchor = contact - half * normal (z unchanged).
     ax, ay = cx + half_thickness * fy, cy - half_thickness * fx
-    for _ in range(6):
+    for _ in range(_GRIP_STEPS):
         dx, dy = ax - bx, ay - by
         n = np.hypot(dx, dy)
         ok = n > 1e-9
@@ -379,9 +394,25 @@ class _Arms(NamedTuple):
         return out
 
 
-#: Unmounted, unscaled planning models by (description, joint margin), shared by every plan
-#: of this process.
+#: Planning models by (description, joint margin), shared by every plan of this process
+#: (:func:`_shared_model`).
 _UNMOUNTED: dict[tuple[ArmDescription, float], ArmModel] = {}
+
+
+def _shared_model(description: ArmDescription, margin: float) -> ArmModel:
+    """:func:`_planning_model`, built once per (description, margin) in this process.
+
+    A model is a function of these two only (frozen description, fixed margin), so sharing it
+    changes no plan; building one (its generated kinematics included) costs more than some of
+    the solves it is used for.
+    """
+    key = (description, margin)
+    model = _UNMOUNTED.get(key)
+    if model is None:
+        if len(_UNMOUNTED) >= 64:  # bounded: descriptions are few in practice
+            _UNMOUNTED.clear()
+        model = _UNMOUNTED[key] = _planning_model(description, margin)
+    return model
 
 
 def _planning_model(description: ArmDescription, margin: float) -> ArmModel:
@@ -406,12 +437,8 @@ def _arms(chs: Sequence[Character], models: list[ArmModel], margin: float) -> _A
     """Row arrays of ``chs``; planning models are appended to ``models`` as met."""
     group = []
     for ch in chs:
-        key = (replace(ch.arm.description, mounting=Mounting(), scale=1.0), margin)
-        model = _UNMOUNTED.get(key)
-        if model is None:
-            if len(_UNMOUNTED) >= 64:  # bounded: descriptions are few in practice
-                _UNMOUNTED.clear()
-            model = _UNMOUNTED[key] = _planning_model(key[0], margin)
+        model = _shared_model(replace(ch.arm.description, mounting=Mounting(), scale=1.0),
+                              margin)
         g = next((i for i, m in enumerate(models) if m is model), None)
         if g is None:
             models.append(model)
@@ -649,7 +676,7 @@ def _contact_pose(arms: _Arms, models: list[ArmModel],
     imposed. Both hands of a pair pitch alike, so the palms still face each other.
     """
     anchor, normal, level = grips
-    roomy = [_planning_model(m.description, _CONTACT_ROOM) for m in models]
+    roomy = [_shared_model(m.description, _CONTACT_ROOM) for m in models]
     q, err, _ = _reach(arms, roomy, grips, arms.home, _CONTACT_ITERATIONS)
     n_now, f_now = _hand_directions(arms, models, q)
     pitch = np.arcsin(np.clip(f_now[:, 2], -1.0, 1.0))
