@@ -1,12 +1,13 @@
 """Real-time scheduling for a loop that talks to servos: SCHED_FIFO, asked for, never assumed.
 
 A bus cycle is a chain of wake-ups: the host sleeps until a reply arrives, wakes, computes, writes.
-Under the normal policy (``SCHED_OTHER``) every wake-up can wait behind whatever else runs on the
-core, and the work after it runs on cold caches after a migration; on the 2-core development VM the
-two-bus loop of ``hs-robot bench bus`` spent 0.27 ms of host CPU per cycle that way, against
-0.16-0.19 ms under ``SCHED_FIFO`` (see ``docs/benchmarks.md``). Robot control stacks run their loop
-threads with a fixed real-time priority for this reason (ros2_control's controller manager asks
-for SCHED_FIFO priority 50 and falls back with a warning).
+Under the normal policy (``SCHED_OTHER``) a wake-up can wait behind whatever else runs on the
+core; under ``SCHED_FIFO`` it preempts it. Robot control stacks run their loop threads with a
+fixed real-time priority for this reason (ros2_control's controller manager asks for SCHED_FIFO
+priority 50 and falls back with a warning). What it buys is protection from other work, not
+speed on an idle machine: on the 2-core development VM ``hs-robot bench bus --rt-priority 20``
+and ``--rt-priority 0`` measured the same within the run-to-run spread, idle or with a busy loop
+on one core (``docs/benchmarks.md``).
 
 :func:`fifo` gives the calling thread ``SCHED_FIFO`` at a priority for the duration of a block;
 threads and processes it starts meanwhile inherit the policy (the bus threads; the emulator

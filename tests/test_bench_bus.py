@@ -59,10 +59,10 @@ def test_bench_reports_rate_limit_and_ratio_for_two_buses(
     """With no ports file the bench starts the emulator itself (one process per bus), runs both
     arms on the default two buses, and reports loop_hz, limit_hz (the slowest bus's limit for
     that configuration) and their ratio, with per-bus detail (the emulator's reply lateness too),
-    the bus processes' CPU time and no failed read. It asks for SCHED_FIFO by default, says
-    whether it got it (and why not), and gives this thread its policy back."""
+    the bus processes' CPU time and no failed read. Asked for SCHED_FIFO it says whether it got
+    it (and why not), and gives this thread its policy back."""
     before = current()
-    r = _run(tmp_path)
+    r = _run(tmp_path, "--rt-priority", str(DEFAULT_PRIORITY))
     assert current() == before
     s = r["scheduling"]
     assert s["requested_priority"] == DEFAULT_PRIORITY

@@ -21,11 +21,11 @@ its modelled time the emulator wrote a reply, on average (time the emulator adds
 would not; a timer wake-up, about 0.06 ms on a virtual machine, before the bus processes spun
 the last part of the wait).
 
-The bench runs under ``SCHED_FIFO`` (``rt_priority``, default
-:data:`~hs_robot.realtime.DEFAULT_PRIORITY`; 0: normal scheduling) where the system grants it,
-the emulator processes it starts inheriting the policy; ``scheduling`` in the figures says what
-was granted, so a run without the permission is not mistaken for one with it. The policy is
-the one a real run asks for with ``--rt-priority`` (the backend's ``rt_priority``).
+With ``rt_priority`` > 0 the bench runs under ``SCHED_FIFO`` at that priority where the system
+grants it, the emulator processes it starts inheriting the policy (what a real run asks for
+with ``--rt-priority``); ``scheduling`` in the figures says what was asked and granted, so a
+run without the permission is not mistaken for one with it. The default is normal scheduling,
+as for a run.
 
 ``host_cpu_ms_per_cycle`` is the CPU time the host side (this process, without the threads of an
 in-process emulator) spends per cycle: on a machine whose cores the emulator shares, it is the
@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from hs_robot.config import check_float
-from hs_robot.realtime import DEFAULT_PRIORITY, check_priority, fifo
+from hs_robot.realtime import check_priority, fifo
 
 #: Bytes on the wire (docs/reference/dynamixel-bus-timing.md).
 SYNC_WRITE_BASE, SYNC_WRITE_PER_SERVO = 14, 5  # 4-byte goals: header..CRC + (ID + 4) per servo
@@ -195,7 +195,7 @@ def measure(
     latency_ms: float = 1.0,
     sync_read: str = "auto",
     emulator: str = "processes",
-    rt_priority: int = DEFAULT_PRIORITY,
+    rt_priority: int = 0,
 ) -> dict[str, Any]:
     """Run the benchmark; return the figures (see the module docstring).
 

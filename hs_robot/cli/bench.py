@@ -136,10 +136,10 @@ def _bus_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--emulator", choices=tuple(bus.EMULATOR_KINDS), default="processes",
                    help="without --ports-file: the emulator with one process per bus "
                    "(default) or on threads of this process")
-    p.add_argument("--rt-priority", default=str(DEFAULT_PRIORITY), metavar="N",
-                   help="SCHED_FIFO priority while measuring, 0..99 (default "
-                   f"{DEFAULT_PRIORITY}; 0: normal scheduling; refused without root, "
-                   "CAP_SYS_NICE or an rtprio limit, which the figures then say)")
+    p.add_argument("--rt-priority", default="0", metavar="N",
+                   help="SCHED_FIFO priority while measuring, 0..99 (default 0: normal "
+                   f"scheduling, as a run; {DEFAULT_PRIORITY} is a good value; refused "
+                   "without root, CAP_SYS_NICE or an rtprio limit, which the figures say)")
 
 
 def _run_bus(args: argparse.Namespace) -> int:
