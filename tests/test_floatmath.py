@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hs_robot.controllers.floatmath import (
+from hs_robot.arm.floatmath import (
     Sym3,
     clamp,
     conjugate_residual3,

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from hs_robot.arm import ArmModel
+from hs_robot.arm.floatmath import Vec3, cross, full_rank3, gram3, inverse3_sym
 from hs_robot.controllers import HandTarget
-from hs_robot.controllers.floatmath import Vec3, cross, full_rank3, gram3, inverse3_sym
 from hs_robot.controllers.task_priority import (
     FLOAT_SIGMA_REACH,
     _basis_step,

@@ -35,6 +35,7 @@ from typing import NamedTuple, TypeVar
 import numpy as np
 import numpy.typing as npt
 
+from hs_robot.arm.floatmath import Sym3, inverse3_sym
 from hs_robot.arm.model import ArmModel, Chain, trig_agrees
 from hs_robot.arm.unrolled_ik import damped_solve
 from hs_robot.config import check_float
@@ -384,7 +385,7 @@ class _Solver:
             a = _gram_floats(jx, jy, jz)
             lam2 = self.lmin2 + self._damping_term(a)
             a00, a01, a02, a11, a12, a22 = a
-            b00, b01, b02, b11, b12, b22 = _inverse_floats(
+            b00, b01, b02, b11, b12, b22 = inverse3_sym(
                 (a00 + lam2, a01, a02, a11 + lam2, a12, a22 + lam2))
             y0 = b00 * ex + b01 * ey + b02 * ez
             y1 = b01 * ex + b11 * ey + b12 * ez
@@ -481,7 +482,7 @@ class _Solver:
         a = _gram_floats(jx, jy, jz)
         if not _clearly_above(a, self.well2) and not _min_eigenvalue_floats(a) > self.well2:
             return None
-        b00, b01, b02, b11, b12, b22 = _inverse_floats(a)
+        b00, b01, b02, b11, b12, b22 = inverse3_sym(a)
         zs = [(b00 * x + b01 * y + b02 * z, b01 * x + b11 * y + b12 * z,
                b02 * x + b12 * y + b22 * z) for x, y, z in zip(jx, jy, jz)]
         # free * eye - (jx_i z_j + ...): the product is f on the diagonal and 0.0 off it.
@@ -589,7 +590,6 @@ class _Solver:
 
 # --- row helpers in plain floats (each mirrors the numpy operation it names) ----------------------
 Vec3 = tuple[float, float, float]
-Sym3 = tuple[float, float, float, float, float, float]
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -611,17 +611,6 @@ def _gram_floats(jx: Sequence[float], jy: Sequence[float], jz: Sequence[float]) 
     """:meth:`_Sym3.gram` of one row."""
     return (_dot_floats(jx, jx), _dot_floats(jx, jy), _dot_floats(jx, jz), _dot_floats(jy, jy),
             _dot_floats(jy, jz), _dot_floats(jz, jz))
-
-
-def _inverse_floats(a: Sym3) -> Sym3:
-    """:meth:`_Sym3.inverse` of one row."""
-    a00, a01, a02, a11, a12, a22 = a
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    inv = 1.0 / (a00 * c00 + a01 * c01 + a02 * c02)
-    return (c00 * inv, c01 * inv, c02 * inv, (a00 * a22 - a02 * a02) * inv,
-            (a01 * a02 - a00 * a12) * inv, (a00 * a11 - a01 * a01) * inv)
 
 
 def _clearly_above(a: Sym3, tol2: float) -> bool:

@@ -12,7 +12,7 @@ import weakref
 from dataclasses import dataclass
 
 from hs_robot.arm import ArmModel
-from hs_robot.controllers.floatmath import Vec3, cross, dot
+from hs_robot.arm.floatmath import Vec3, cross, dot
 
 
 @dataclass(frozen=True)

@@ -22,10 +22,10 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm import ArmModel
+from hs_robot.arm.floatmath import Vec3
 from hs_robot.config import check_float, check_int
 from hs_robot.controllers.arm_facts import arm_facts, joint_order
 from hs_robot.controllers.config import SolverConfig, build_config, check_bool
-from hs_robot.controllers.floatmath import Vec3
 from hs_robot.controllers.frame import Frame
 from hs_robot.controllers.solver import Iterate, IterativeController
 from hs_robot.controllers.sweep import sweep

@@ -30,9 +30,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from hs_robot.arm import ArmModel
+from hs_robot.arm.floatmath import Vec3, det3_sym, min_eigenvalue, solve3_sym
 from hs_robot.config import check_float
 from hs_robot.controllers.config import JacobianSolverConfig, build_config
-from hs_robot.controllers.floatmath import Vec3, det3_sym, min_eigenvalue, solve3_sym
 from hs_robot.controllers.task_priority import (
     FLOAT_SIGMA_REACH,
     TaskPrioritySolver,

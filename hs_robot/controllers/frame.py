@@ -26,9 +26,9 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm import ArmModel, Chain
+from hs_robot.arm.floatmath import Vec3
 from hs_robot.controllers.arm_facts import ArmFacts, arm_facts
 from hs_robot.controllers.base import HandTarget, StepResult, target_position
-from hs_robot.controllers.floatmath import Vec3
 from hs_robot.controllers.reach import beyond_reach, stalled
 from hs_robot.safety import feasible_box, limit_command
 

@@ -26,8 +26,8 @@ costs about a millisecond.
 from __future__ import annotations
 
 from hs_robot.arm import ArmModel
+from hs_robot.arm.floatmath import Vec3
 from hs_robot.controllers.base import Controller, StepResult
-from hs_robot.controllers.floatmath import Vec3
 from hs_robot.controllers.frame import Frame
 from hs_robot.controllers.posture import Posture, goal_posture, polisher
 

@@ -4,7 +4,7 @@ The transpose method steps along the gradient of the squared position error, J^T
 step size alpha = |J^T e|^2 / |J J^T e|^2 (the exact line search on the linearised task; Buss
 2004). Repeated from the same Jacobian such steps zig-zag: each removes the error along one
 direction and leaves most of the rest. Here the steps inside one iteration are conjugate
-(CGLS, Hestenes & Stiefel 1952; :func:`~hs_robot.controllers.floatmath.cgls3`): the first is
+(CGLS, Hestenes & Stiefel 1952; :func:`~hs_robot.arm.floatmath.cgls3`): the first is
 Buss's transpose step, each following one is J^T of the remaining error made conjugate to the
 ones before. The method still only multiplies by J and J^T -- nothing is inverted or factored --
 and on the 3-row position task ``conjugate_steps = 3`` reaches the linearised optimum, so one
@@ -23,9 +23,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from hs_robot.arm import ArmModel, Chain
+from hs_robot.arm.floatmath import Vec3, conjugate_residual3
 from hs_robot.config import check_float, check_int
 from hs_robot.controllers.config import JacobianSolverConfig, build_config
-from hs_robot.controllers.floatmath import Vec3, conjugate_residual3
 from hs_robot.controllers.task_priority import (
     FLOAT_SIGMA_REACH,
     TaskPrioritySolver,

@@ -33,8 +33,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 from hs_robot.arm import ArmModel
+from hs_robot.arm.floatmath import Vec3, cross, dot
 from hs_robot.controllers.arm_facts import arm_facts
-from hs_robot.controllers.floatmath import Vec3, cross, dot
 
 if TYPE_CHECKING:
     from hs_robot.controllers.base import Controller

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hs_robot.controllers.floatmath import Vec3
+from hs_robot.arm.floatmath import Vec3
 from hs_robot.controllers.frame import Frame
 
 

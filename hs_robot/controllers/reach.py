@@ -14,8 +14,8 @@ import math
 from collections.abc import Sequence
 
 from hs_robot.arm import ArmModel, Chain
+from hs_robot.arm.floatmath import Vec3, cross, dot
 from hs_robot.controllers.arm_facts import ArmFacts, arm_facts
-from hs_robot.controllers.floatmath import Vec3, cross, dot
 
 #: Below this |J^T e| / (|e| * reach) the hand is at a local minimum of the distance to the target
 #: (stretched out, or pressed against joint limits): no joint can bring it closer.

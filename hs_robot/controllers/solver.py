@@ -17,10 +17,10 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm import ArmModel, Chain
+from hs_robot.arm.floatmath import Vec3
 from hs_robot.controllers.arm_facts import arm_facts
 from hs_robot.controllers.base import Controller, HandTarget, StepResult
 from hs_robot.controllers.config import SolverConfig
-from hs_robot.controllers.floatmath import Vec3
 from hs_robot.controllers.frame import Frame, begin, finish
 from hs_robot.controllers.global_reach import GlobalReach
 from hs_robot.controllers.predictor import Predictor

@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable, Sequence
 
 from hs_robot.arm import ArmModel
-from hs_robot.controllers.floatmath import Vec3, cross, dot, rotate
+from hs_robot.arm.floatmath import Vec3, cross, dot, rotate
 from hs_robot.controllers.frame import Frame
 
 

@@ -24,9 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hs_robot.arm import ArmModel, Chain
-from hs_robot.arm.model import Mat3
-from hs_robot.controllers.config import JacobianSolverConfig
-from hs_robot.controllers.floatmath import (
+from hs_robot.arm.floatmath import (
     Sym3,
     Vec3,
     cross,
@@ -35,6 +33,8 @@ from hs_robot.controllers.floatmath import (
     inverse3_sym,
     solve_gram,
 )
+from hs_robot.arm.model import Mat3
+from hs_robot.controllers.config import JacobianSolverConfig
 from hs_robot.controllers.frame import Frame, clip_step
 from hs_robot.controllers.reach import inside_reach
 from hs_robot.controllers.solver import Iterate, IterativeController

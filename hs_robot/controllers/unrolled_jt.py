@@ -24,7 +24,7 @@ import functools
 from collections.abc import Callable
 from typing import Any
 
-from hs_robot.controllers.floatmath import conjugate_residual3, full_rank3, inverse3_sym
+from hs_robot.arm.floatmath import conjugate_residual3, full_rank3, inverse3_sym
 
 #: The generated function: (chain, q, lo, hi, e, dirs, dir_errs, scale, skip_sq, lam2, steps,
 #: min_gain2, sigma2) -> the new iterate, or None where the general step must decide.

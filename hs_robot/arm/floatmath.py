@@ -1,4 +1,4 @@
-"""Plain-float 3-vectors and small symmetric matrices for the solvers' inner loops.
+"""Plain-float 3-vectors and small symmetric matrices for the solvers' and batch IK's loops.
 
 On 3-vectors and 3x3 matrices numpy's per-call overhead costs more than the arithmetic, so the
 solvers iterate in Python floats. This module holds that arithmetic once; each function is
