@@ -44,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from hs_robot.config import check_float
-from hs_robot.realtime import check_priority, fifo
+from hs_robot.realtime import Scheduling, check_priority, fifo
 
 #: Bytes on the wire (docs/reference/dynamixel-bus-timing.md).
 SYNC_WRITE_BASE, SYNC_WRITE_PER_SERVO = 14, 5  # 4-byte goals: header..CRC + (ID + 4) per servo
@@ -326,11 +326,8 @@ def measure(
 
 
 def _describe(s: Mapping[str, Any]) -> str:
-    if s["granted"]:
-        return f"SCHED_FIFO priority {s['priority']}"
-    if s["requested_priority"]:
-        return f"{s['policy']} (SCHED_FIFO {s['requested_priority']} refused: {s['note']})"
-    return str(s["policy"])
+    """The report's ``scheduling`` entry as :meth:`Scheduling.describe` words it."""
+    return Scheduling(s["policy"], s["priority"], s["requested_priority"], s["note"]).describe()
 
 
 def format_report(r: Mapping[str, Any]) -> str:
