@@ -4,10 +4,10 @@ A bus cycle is a chain of wake-ups: the host sleeps until a reply arrives, wakes
 Under the normal policy (``SCHED_OTHER``) a wake-up can wait behind whatever else runs on the
 core; under ``SCHED_FIFO`` it preempts it. Robot control stacks run their loop threads with a
 fixed real-time priority for this reason (ros2_control's controller manager asks for SCHED_FIFO
-priority 50 and falls back with a warning). What it buys is protection from other work, not
-speed on an idle machine: on the 2-core development VM ``hs-robot bench bus --rt-priority 20``
-and ``--rt-priority 0`` measured the same within the run-to-run spread, idle or with a busy loop
-on one core (``docs/benchmarks.md``).
+priority 50 and falls back with a warning). It is there so that other work cannot delay the
+loop's wake-ups, not for speed: on the 2-core development VM ``hs-robot bench bus
+--rt-priority 20`` measured no better than ``--rt-priority 0`` (idle the same within the
+run-to-run spread, with a busy loop on one core a little worse; ``docs/benchmarks.md``).
 
 :func:`fifo` gives the calling thread ``SCHED_FIFO`` at a priority for the duration of a block;
 threads and processes it starts meanwhile inherit the policy (the bus threads; the emulator
@@ -37,8 +37,8 @@ log = logging.getLogger(__name__)
 
 #: The highest SCHED_FIFO priority Linux accepts (``sched_get_priority_max``).
 MAX_PRIORITY = 99
-#: The priority asked for where one is wanted and none given: below the kernel's threaded
-#: interrupt handlers (50 under PREEMPT_RT), so the USB adapter's interrupts still come first.
+#: The priority the help texts suggest for a bus loop: below the kernel's threaded interrupt
+#: handlers (50 under PREEMPT_RT), so the USB adapter's interrupts still come first.
 DEFAULT_PRIORITY = 20
 #: How to grant the policy to a user, for the note of a refusal.
 GRANT_HINT = ("run as root, give the interpreter CAP_SYS_NICE (sudo setcap cap_sys_nice+ep "
