@@ -235,10 +235,10 @@ def test_arms_off_the_coordinate_axes_take_the_numpy_path() -> None:
 @pytest.mark.parametrize("k", [1, 3, 6])
 def test_written_out_damped_solve_is_the_loops(n: int, k: int) -> None:
     """The damped null-space solve generated for n joints and k rows gives the floats of its
-    loops: J2 N and its Gram summed term by term, then spd_solve."""
+    loops: J2 N and its Gram summed term by term, then cholesky_solve."""
     import math as m
 
-    from hs_robot.arm.batch_ik import spd_solve
+    from hs_robot.arm.floatmath import cholesky_solve
     from hs_robot.arm.unrolled_ik import damped_solve
 
     rng = np.random.default_rng(10 * n + k)
@@ -263,4 +263,4 @@ def test_written_out_damped_solve_is_the_loops(n: int, k: int) -> None:
             for j in range(i):
                 g[i][j] += 0.0
             g[i][i] += 0.01
-        assert damped_solve(n, k)(rows, nul, err, 0.01) == spd_solve(g, rhs, m.sqrt)
+        assert damped_solve(n, k)(rows, nul, err, 0.01) == cholesky_solve(g, rhs, m.sqrt)

@@ -11,11 +11,18 @@ The typical one is A = J J^T of a position Jacobian J (3, n), built by :func:`gr
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, TypeVar
+
+if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
 
 Vec3 = tuple[float, float, float]
 #: Upper triangle (a00, a01, a02, a11, a12, a22) of a symmetric 3x3 matrix.
 Sym3 = tuple[float, float, float, float, float, float]
+#: A scalar or a batch of them, for the routines written once for both (:func:`cholesky_solve`).
+S = TypeVar("S", float, "npt.NDArray[np.float64]")
 
 
 # --- 3-vectors -----------------------------------------------------------------------------------
@@ -153,33 +160,41 @@ def solve_spd(m: Sequence[Sequence[float]], e: Sequence[float]) -> list[float]:
     M is given by its lower triangle: row a holds M[a][0..a]. For the k <= 6 of the orientation
     tasks plain floats beat a LAPACK call.
     """
+    return cholesky_solve(m, e, math.sqrt)
+
+
+def cholesky_solve(m: Sequence[Sequence[S]], e: Sequence[S], sqrt: Callable[[S], S]) -> list[S]:
+    """Solve M y = e by Cholesky (M symmetric positive definite; its lower triangle is read).
+
+    For plain floats (``sqrt`` = math.sqrt, :func:`solve_spd`) or for a batch of systems whose
+    entries are (m,) arrays (``sqrt`` = np.sqrt, the batch IK): one sequence of operations, so
+    both give a row the same floats.
+    """
     k = len(m)
-    low: list[list[float]] = []
+    low: list[list[S]] = []
     for a in range(k):
-        row = m[a]
-        la: list[float] = []
+        la: list[S] = []
         for b in range(a + 1):
             lb = low[b] if b < a else la
-            s = row[b]
+            s = m[a][b]
             for p in range(b):
-                s -= la[p] * lb[p]
-            la.append(math.sqrt(s) if a == b else s / lb[b])
+                s = s - la[p] * lb[p]
+            la.append(sqrt(s) if a == b else s / lb[b])
         low.append(la)
-    z: list[float] = []
+    z: list[S] = []
     for a in range(k):
         s = e[a]
         la = low[a]
         for p in range(a):
-            s -= la[p] * z[p]
+            s = s - la[p] * z[p]
         z.append(s / la[a])
-    y = [0.0] * k
+    y: list[S] = list(z)
     for a in range(k - 1, -1, -1):
         s = z[a]
         for p in range(a + 1, k):
-            s -= low[p][a] * y[p]
+            s = s - low[p][a] * y[p]
         y[a] = s / low[a][a]
     return y
-
 
 
 def solve_gram(rows: Sequence[Sequence[float]], e: Sequence[float], damping2: float

@@ -6,7 +6,7 @@ task's k rows (n joints each), N the null-space projector and e the direction er
 step solves (J2 N)^T (J2 N) + mu2 I for (J2 N)^T e, by Cholesky. Written as loops its time goes
 to the interpreter; :func:`damped_solve` writes the sums out for one (n, k), compiles the source
 once, and keeps the numpy path's operations and their order (each sum first term to last, then
-:func:`~hs_robot.arm.batch_ik.spd_solve`'s factorisation and substitutions), so the floats are
+:func:`~hs_robot.arm.batch_ik.cholesky_solve`'s factorisation and substitutions), so the floats are
 the same (``tests/test_batch_ik.py`` checks the float rows against the numpy path).
 """
 
@@ -46,7 +46,7 @@ def damped_solve_source(n: int, k: int) -> str:
             add(f"    g{i}_{j} = {' + '.join(f't{a}_{i} * t{a}_{j}' for a in range(k))}"
                 f" + {'mu2' if i == j else '0.0'}")
         add(f"    b{i} = {' + '.join(f't{a}_{i} * e{a}' for a in range(k))}")
-    # Cholesky, then the two substitutions (spd_solve's operations).
+    # Cholesky, then the two substitutions (cholesky_solve's operations).
     for i in joints:
         for j in range(i + 1):
             s = f"g{i}_{j}" + "".join(f" - l{i}_{p} * l{j}_{p}" for p in range(j))
