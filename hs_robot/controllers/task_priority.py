@@ -429,20 +429,11 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
     """
     if damping2 is None:
         return _transpose_null_step(cols, axes, dirs, errs, free, q, lo, hi, sigma2, gram)
-    n = len(q)
     one = len(dirs) == 1
     rows_u = tangent_rows(dirs, errs)
-    active = list(free)
-    step = [0.0] * n
-    scale = 1.0
-    for _ in range(n):
-        a = gram if gram is not None else gram3(cols, active)
-        gram = None  # it was A over ``free``; a joint blocked below changes the set
-        if not full_rank3(a, sigma2):
-            return None
-        if active.count(True) <= 3:
-            return [0.0] * n
-        a00, a01, a02, a11, a12, a22 = inverse3_sym(a)
+
+    def damped(a_inv: Sym3, active: list[bool]) -> list[float]:
+        a00, a01, a02, a11, a12, a22 = a_inv
         if one:
             # One direction: its two tangent rows r, s projected by N = I - J1^T A^-1 J1, the
             # 2x2 damped system on N's Gram (|N r|^2 = r.r - B.A^-1 B with B = J1 r), the step
@@ -481,13 +472,37 @@ def float_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Sequence[V
             w0 = (g11 * e0 - g01 * e1) * inv
             w1 = (g00 * e1 - g01 * e0) * inv
             k0, k1, k2 = w0 * z0 + w1 * y0, w0 * z1 + w1 * y1, w0 * z2 + w1 * y2
-            step = [(w0 * x + w1 * y - (jx * k0 + jy * k1 + jz * k2)) if on else 0.0
+            return [(w0 * x + w1 * y - (jx * k0 + jy * k1 + jz * k2)) if on else 0.0
                     for x, y, (jx, jy, jz), on in zip(xs, ys, cols, active)]
-        else:
-            a_inv = (a00, a01, a02, a11, a12, a22)
-            basis = null_basis(cols, active, a_inv)
-            step = (_projected_rows_step(rows_u, axes, cols, active, a_inv, damping2)
-                    if basis is None else _basis_step(rows_u, axes, basis, damping2))
+        basis = null_basis(cols, active, a_inv)
+        return (_projected_rows_step(rows_u, axes, cols, active, a_inv, damping2)
+                if basis is None else _basis_step(rows_u, axes, basis, damping2))
+
+    return _drop_blocked(damped, cols, free, q, lo, hi, sigma2, gram)
+
+
+def _drop_blocked(step_of: Callable[[Sym3, list[bool]], list[float]], cols: Sequence[Vec3],
+                  free: Sequence[bool], q: Sequence[float], lo: Sequence[float],
+                  hi: Sequence[float], sigma2: float, gram: Sym3 | None) -> list[float] | None:
+    """The null-space step of ``step_of(A^-1, active)``, with blocked joints dropped.
+
+    The loop :func:`float_null_step` describes, for both its steps: A = J1 J1^T over the active
+    joints (``gram`` if the caller has it over ``free``), None where J1 is near singular, a zero
+    step once three joints are left, the joints a step pushes outward off a bound dropped and
+    the step computed again, then the whole step scaled into the box.
+    """
+    n = len(q)
+    active = list(free)
+    step = [0.0] * n
+    scale = 1.0
+    for _ in range(n):
+        a = gram if gram is not None else gram3(cols, active)
+        gram = None  # it was A over ``free``; a joint blocked below changes the set
+        if not full_rank3(a, sigma2):
+            return None
+        if active.count(True) <= 3:
+            return [0.0] * n
+        step = step_of(inverse3_sym(a), active)
         scale, blocked = _fit_or_block(step, q, lo, hi, active)
         if not blocked:
             break
@@ -531,28 +546,19 @@ def _transpose_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Seque
     """:func:`float_null_step` for JT (no damping): Buss's transpose step in the null space.
 
     J2^T e = axis_i . m with m = sum_k d_k x e_k (the tangent rows give the same vector), and
-    the step is Buss's along g = N J2^T e: one projection, no rows. The arithmetic of
-    :func:`float_null_step`'s general loop with its helpers (:func:`inverse3_sym`,
-    :func:`_null_projected`) written out, in the same order: it runs on every oriented JT
-    iteration, where the calls cost as much as the sums.
+    the step is Buss's along g = N J2^T e: one projection, no rows, inside the loop both steps
+    share (:func:`_drop_blocked`). The projection's arithmetic (:func:`_null_projected`) is
+    written out, in the same order: it runs on every oriented JT iteration, where the calls
+    cost as much as the sums.
     """
-    n = len(q)
     mx = my = mz = 0.0
     for (dx, dy, dz), (ex, ey, ez) in zip(dirs, errs):
         mx += dy * ez - dz * ey
         my += dz * ex - dx * ez
         mz += dx * ey - dy * ex
-    active = list(free)
-    step = [0.0] * n
-    scale = 1.0
-    for _ in range(n):
-        a = gram if gram is not None else gram3(cols, active)
-        gram = None  # it was A over ``free``; a joint blocked below changes the set
-        if not full_rank3(a, sigma2):
-            return None
-        if active.count(True) <= 3:
-            return [0.0] * n
-        a00, a01, a02, a11, a12, a22 = inverse3_sym(a)
+
+    def transpose(a_inv: Sym3, active: list[bool]) -> list[float]:
+        a00, a01, a02, a11, a12, a22 = a_inv
         # g = N r for r_i = axis_i . m over the active joints (:func:`_null_projected`).
         r: list[float] = []
         b0 = b1 = b2 = 0.0
@@ -579,11 +585,9 @@ def _transpose_null_step(cols: Sequence[Vec3], axes: Sequence[Vec3], dirs: Seque
             vv += px * px + py * py + pz * pz
             ev += ex * px + ey * py + ez * pz
         alpha = ev / vv if vv > 1e-300 else 0.0
-        step = [alpha * gi for gi in g]
-        scale, blocked = _fit_or_block(step, q, lo, hi, active)
-        if not blocked:
-            break
-    return step if scale == 1.0 else [scale * d for d in step]
+        return [alpha * gi for gi in g]
+
+    return _drop_blocked(transpose, cols, free, q, lo, hi, sigma2, gram)
 
 
 def null_basis(cols: Sequence[Vec3], active: Sequence[bool], a_inv: Sym3
